@@ -13,7 +13,7 @@ optional and has the default shown in :func:`reference`):
   frequency Ω_F (dimensionless), periods.
 - ``[time]`` end and output_interval (dimensionless, units of 1/ω0).
 - ``[boundary]`` kind ("bem" | "fixed"), fixed_N, far_field ("half-plane" | "finite"), far_field_N,
-  ilt ("talbot" | "dehoog"), kernel ("direct" | "recursive"), kernel_tolerance, kernel_dt.
+  ilt ("talbot" | "dehoog"), kernel ("direct" | "recursive"), kernel_tolerance, kernel_dt, stabilization.
 - ``[solver]`` rtol, atol, max_events.
 - ``[output]`` receivers = [[m, n], …], variables.
 
@@ -116,6 +116,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 exclusive_minimum=True),
         "kernel_dt": Key(NUMBER, 0.05, "time step of the sampled kernel β̈(t)", "1/ω0", 0, 1.0,
                          exclusive_minimum=True),
+        "stabilization": Key(NUMBER, 1.0, "rate α at which drift from the boundary constraint u_Γ + β*g = 0 "
+                             "is fed back (0: none)", "ω0", 0, 10.0),
     },
     "solver": {
         "rtol": Key(NUMBER, 1e-7, "IDA relative tolerance", "1", 0, 1e-2, exclusive_minimum=True),
@@ -185,6 +187,7 @@ class BoundarySpec:
     kernel: str
     kernel_tolerance: float
     kernel_dt: float
+    stabilization: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -379,7 +382,8 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
     bd = v["boundary"]
     boundary = BoundarySpec(kind=bd["kind"], fixed_N=bd["fixed_N"], far_field=bd["far_field"],
                             far_field_N=bd["far_field_N"], ilt=bd["ilt"], kernel=bd["kernel"],
-                            kernel_tolerance=float(bd["kernel_tolerance"]), kernel_dt=float(bd["kernel_dt"]))
+                            kernel_tolerance=float(bd["kernel_tolerance"]), kernel_dt=float(bd["kernel_dt"]),
+                            stabilization=float(bd["stabilization"]))
     if boundary.kind == "fixed" and boundary.fixed_N < lat.N:
         raise CaseError(f"{origin}: [boundary] fixed_N = {boundary.fixed_N} must be >= the near field's "
                         f"N = {lat.N}")

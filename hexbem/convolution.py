@@ -10,6 +10,17 @@ and eliminating g with the near-field Γ rows gives the index-1 form used by hex
 
     (M_Γ + M_F) v̇_Γ + f_int,Γ + M_F H(t) = 0.
 
+Enforced only through accelerations, this form leaves u_Γ + β*g = 0 itself to drift: a uniform
+translation of the near field is a null mode of its error equation, so IDA's local errors and the
+product rule's integrate into a rigid drift growing linearly in t (measured on ``cases/linear-N8``:
+8e-4 relative L2 by t = 100). hexbem therefore feeds the constraint and its rate back (Baumgarte),
+
+    (M_Γ + M_F) v̇_Γ + f_int,Γ + M_F [H + 2α (v_Γ + β̇*g) + α² (u_Γ + β*g)] = 0,
+
+whose extra terms vanish on the exact solution; the constraint error then obeys ë + 2αė + α²e =
+(discretisation error) and cannot drift. α is ``boundary.stabilization`` (default 1 ω0; 0 turns it
+off). With B₁ = ∫β and B₂ = ∫B₁ the three convolutions share one kernel C = β + 2αB₁ + α²B₂.
+
 The convolution is *product integration*: g is linear between the accepted steps t_k of IDA and the
 kernel is integrated exactly against each linear piece, using the antiderivatives β̇ and β. For a
 piece [t_a, t_b] of length h, with lags σ_a = t − t_a, σ_b = t − t_b,
@@ -64,19 +75,43 @@ class SampledKernel:
         lag = np.asarray(lag, dtype=float)
         if lag.size and (lag.min() < -1e-12 or lag.max() > self.t_max * (1 + 1e-12)):
             raise ValueError(f"kernel lag {lag.max():.6g} outside the sampled range [0, {self.t_max:.6g}]")
-        x = np.clip(lag / self.dt, 0.0, len(self.beta) - 1 - 1e-12)
-        j = np.floor(x).astype(np.int64)
-        s = (x - j)[:, None, None]
-        h00 = (1 + 2 * s) * (1 - s) ** 2
-        h10 = s * (1 - s) ** 2
-        h01 = s * s * (3 - 2 * s)
-        h11 = s * s * (s - 1)
+        return (_hermite(self.beta, self.beta_dot, self.dt, lag),
+                _hermite(self.beta_dot, self.beta_ddot, self.dt, lag))
+
+    def antiderivatives(self):
+        """B₁(t_j) = ∫₀^{t_j} β and B₂(t_j) = ∫₀^{t_j} B₁ on the grid, each (J+1, n, n).
+
+        Each is the exact integral of the cubic Hermite interpolant of its integrand (β with β̇, B₁ with
+        β), ∫ over a grid interval = dt (f_j + f_{j+1})/2 + dt² (f'_j − f'_{j+1})/12, so the tables are
+        consistent with the interpolation used for the convolution.
+        """
         dt = self.dt
 
-        def hermite(f, df):
-            return h00 * f[j] + h10 * dt * df[j] + h01 * f[j + 1] + h11 * dt * df[j + 1]
+        def cumulative(f, df):
+            piece = 0.5 * dt * (f[:-1] + f[1:]) + dt * dt / 12 * (df[:-1] - df[1:])
+            return np.concatenate([np.zeros_like(f[:1]), np.cumsum(piece, axis=0)])
 
-        return hermite(self.beta, self.beta_dot), hermite(self.beta_dot, self.beta_ddot)
+        B1 = cumulative(self.beta, self.beta_dot)
+        return B1, cumulative(B1, self.beta)
+
+
+def _hermite(f, df, dt, lag):
+    """Cubic Hermite interpolation at ``lag`` (K,) of grid values f and derivatives df, each (J+1, n, n)."""
+    x = np.clip(np.asarray(lag, dtype=float) / dt, 0.0, len(f) - 1 - 1e-12)
+    j = np.floor(x).astype(np.int64)
+    s = (x - j)[:, None, None]
+    h00 = (1 + 2 * s) * (1 - s) ** 2
+    h10 = s * (1 - s) ** 2
+    h01 = s * s * (3 - 2 * s)
+    h11 = s * s * (s - 1)
+    return h00 * f[j] + h10 * dt * df[j] + h01 * f[j + 1] + h11 * dt * df[j + 1]
+
+
+def _check_stabilization(alpha) -> float:
+    alpha = float(alpha)
+    if not (np.isfinite(alpha) and alpha >= 0):
+        raise ValueError(f"boundary stabilization must be a finite number >= 0, got {alpha}")
+    return alpha
 
 
 class HistoryConvolution:
@@ -87,7 +122,9 @@ class HistoryConvolution:
 
         H(t) = Σ_j β(t − t_j) Δs_j − M_F⁻¹ g(t),
 
-    exact in the kernel. The last slope involves the unknown g(t), so for t in (t_m, t_m + h]
+    exact in the kernel (and likewise β̇*g = Σ_j B₁(t − t_j) Δs_j, β*g = Σ_j B₂(t − t_j) Δs_j). With
+    ``stabilization`` α > 0 everything below holds with β replaced by C = β + 2αB₁ + α²B₂, so H stands for
+    H + 2αβ̇*g + α²β*g. The last slope involves the unknown g(t), so for t in (t_m, t_m + h]
 
         H_known = Σ_{j<m} β(t − t_j) Δs_j − β(h) (g_m / h + s_m),   Q = β(h)/h − M_F⁻¹ = O(h).
 
@@ -97,8 +134,9 @@ class HistoryConvolution:
     history point. Call :meth:`accept` with every accepted (t_k, g_k), starting from (0, 0).
     """
 
-    def __init__(self, kernel: SampledKernel):
+    def __init__(self, kernel: SampledKernel, stabilization: float = 0.0):
         self.kernel = kernel
+        self.stabilization = alpha = _check_stabilization(stabilization)
         n = kernel.n
         # Growing arrays (capacity doubles) rather than lists, so that a trial time costs no O(K) copy.
         self._t = np.zeros(64)
@@ -107,9 +145,17 @@ class HistoryConvolution:
         self._k = 0
         self._cache = (None, None, None)
         n, J = kernel.n, len(kernel.beta)
-        # (n, J·n) layouts so that Σ_i β_i x_i is one matrix-vector product.
-        self._B = np.ascontiguousarray(kernel.beta.transpose(1, 0, 2)).reshape(n, J * n)
-        self._D = np.ascontiguousarray(kernel.beta_dot.transpose(1, 0, 2)).reshape(n, J * n) * kernel.dt
+        # The stabilised combination C = β + 2αB₁ + α²B₂ (B₁, B₂ the first and second antiderivatives of
+        # β) and its derivative C' = β̇ + 2αβ + α²B₁ take the place of β and β̇: one spreading serves all
+        # three levels of the boundary equation.
+        value, slope = kernel.beta, kernel.beta_dot
+        if alpha:
+            B1, B2 = kernel.antiderivatives()
+            value = value + 2 * alpha * B1 + alpha**2 * B2
+            slope = slope + 2 * alpha * kernel.beta + alpha**2 * B1
+        # (n, J·n) layouts so that Σ_i C_i x_i is one matrix-vector product.
+        self._B = np.ascontiguousarray(value.transpose(1, 0, 2)).reshape(n, J * n)
+        self._D = np.ascontiguousarray(slope.transpose(1, 0, 2)).reshape(n, J * n) * kernel.dt
         self._inv_mf = kernel.beta_dot[0]
 
     @property
@@ -192,9 +238,14 @@ class HistoryConvolution:
         return known, Q
 
     def _matrix_at(self, lag: float) -> np.ndarray:
-        """β(lag) as an n×n matrix."""
-        b, _ = self.kernel(np.array([lag]))
-        return b[0]
+        """C(lag) = β + 2αB₁ + α²B₂ at one lag as an n×n matrix (β(lag) when α = 0)."""
+        k = self.kernel
+        n, dt = k.n, k.dt
+        j = min(int(np.floor(lag / dt)), len(k.beta) - 2)
+        pair = slice(j * n, (j + 2) * n)
+        value = self._B[:, pair].reshape(n, 2, n).transpose(1, 0, 2)
+        slope = self._D[:, pair].reshape(n, 2, n).transpose(1, 0, 2) / dt
+        return _hermite(value, slope, dt, np.array([lag - j * dt]))[0]
 
 
 def _phi1(x):
@@ -229,7 +280,7 @@ class ModalConvolution:
     Same interface as :class:`HistoryConvolution`: :meth:`accept` and :meth:`split`.
     """
 
-    def __init__(self, poles, vectors, zeta: float, far_mass_inverse):
+    def __init__(self, poles, vectors, zeta: float, far_mass_inverse, stabilization: float = 0.0):
         lam = np.asarray(poles, dtype=float)
         V = np.asarray(vectors, dtype=float)
         if lam.ndim != 1 or V.ndim != 2 or V.shape[1] != len(lam):
@@ -243,7 +294,8 @@ class ModalConvolution:
         if (np.abs(gap) < 1e-12 * np.abs(self.r[0])).any():
             raise ValueError("a critically damped modal component (repeated root) is not supported")
         self.c = np.stack([1 / gap, -1 / gap])
-        self.kappa = 2 * zeta * lam * self.r + lam                          # 2ζλ r_j + λ, (2, P)
+        self._kappa_H = 2 * zeta * lam * self.r + lam                          # 2ζλ r_j + λ, (2, P)
+        self.stabilization = stabilization
         self.correction = V @ V.T - np.asarray(far_mass_inverse)            # S − M_F⁻¹
         self.n = V.shape[0]
         self._xi = np.zeros((2, len(lam)), dtype=complex)
@@ -254,6 +306,17 @@ class ModalConvolution:
     @property
     def times(self):
         return np.array([] if self._t is None else [self._t])
+
+    @property
+    def stabilization(self) -> float:
+        return self._alpha
+
+    @stabilization.setter
+    def stabilization(self, alpha):
+        self._alpha = alpha = _check_stabilization(alpha)
+        # H + 2α β̇*g + α² β*g = (S − M_F⁻¹) g − Σ_p v_p Σ_j κ_j ξ_j, as β̇*g = Σ v_p ż_p and β*g = Σ v_p z_p.
+        self.kappa = self._kappa_H - 2 * alpha * self.r - alpha**2
+        self._cache = (None, None, None)
 
     def _step(self, h):
         e = np.exp(self.r * h)

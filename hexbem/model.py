@@ -52,7 +52,8 @@ class LatticeDAE:
     boundary : None (Γ fixed or absent), or a far field on Γ with attributes ``gamma`` (particle
         indices, all free), ``far_mass`` (per Γ particle) and ``history`` (a
         :class:`hexbem.convolution.HistoryConvolution`). The Γ momentum rows then read
-        (M_Γ + M_F) v̇_Γ + f_int,Γ + M_F H(t) = 0 (Eq. 46 in index-1 form; see
+        (M_Γ + M_F) v̇_Γ + f_int,Γ + M_F [H(t) + 2α(v_Γ + β̇*g) + α²(u_Γ + β*g)] = 0 (Eq. 46 in
+        index-1 form with drift feedback at rate α = ``history.stabilization``; see
         :mod:`hexbem.convolution`), and ``mass`` stays the near-field share used for energies.
     """
 
@@ -172,7 +173,11 @@ class LatticeDAE:
             vp = self.full(vp_f)
             g = (self.mass[b.gamma, None] * vp[b.gamma] + f_int[b.gamma]).ravel()
             known, Q = b.history.split(t)
-            r_v[b.rows] += (b.far_mass[:, None] * (known + Q @ g).reshape(-1, 2))
+            alpha = b.history.stabilization
+            # The stabilised boundary equation (see hexbem.convolution): the constraint u_Γ + β*g = 0 and its
+            # rate are fed back with rate α so that errors do not drift as a rigid motion of the near field.
+            drift = 2 * alpha * v[b.gamma] + alpha**2 * u[b.gamma]
+            r_v[b.rows] += b.far_mass[:, None] * ((known + Q @ g).reshape(-1, 2) + drift)
         if extra_force is not None:
             r_v = r_v - extra_force
         nl = self.nonlinear
@@ -276,6 +281,15 @@ class LatticeDAE:
         # iteration then converges linearly with a small factor instead of quadratically.
         mfree = np.repeat(self.momentum_mass[self.free], 2)
         vals += [np.full(2 * Fn, cj), np.full(2 * Fn, -1.0), cj * mfree]
+        if self.boundary is not None:
+            # The stabilisation's M_F (2α v_Γ + α² u_Γ) on the Γ momentum rows (kept at α = 0 for the pattern).
+            b = self.boundary
+            alpha = b.history.stabilization
+            gdof = (2 * dof[b.gamma][:, None] + np.arange(2)).ravel()
+            mf = np.repeat(b.far_mass, 2)
+            rows += [oV + gdof, oV + gdof]
+            cols += [oU + gdof, oV + gdof]
+            vals += [alpha**2 * mf, 2 * alpha * mf]
         # ε_B rows.
         if B:
             rp = rh.residual_partials(state, self.params)

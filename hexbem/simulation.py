@@ -67,7 +67,11 @@ def build_dae(case, N_total: int | None = None, kernel=None):
         nlspec.lock_stiffness_ratio * K_e[nonlinear], d_min_ratio=nlspec.lock_distance)
     if b.kind == "bem":
         free = np.arange(lat.n_particles)
-        history = kernel if isinstance(kernel, ModalConvolution) else HistoryConvolution(kernel)
+        if isinstance(kernel, ModalConvolution):
+            history = kernel
+            history.stabilization = b.stabilization
+        else:
+            history = HistoryConvolution(kernel, stabilization=b.stabilization)
         boundary = FarFieldInterface(gamma=lat.gamma, rows=lat.gamma, far_mass=lat.far_mass_gamma,
                                      history=history)
     else:

@@ -65,9 +65,11 @@ def test_kernel_limits():
     np.testing.assert_allclose(k.beta[3], k.beta[3].T, atol=1e-15)
 
 
-def test_product_integration_is_exact_for_linear_g():
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+def test_product_integration_is_exact_for_linear_g(alpha):
     # For g linear in time the product rule is exact whatever the steps; compare with a fine quadrature
-    # of ∫ β̈(t − τ) g(τ) dτ using the closed-form kernel on a 1e-4 grid (Simpson, error ~1e-13).
+    # of ∫ (β̈ + 2αβ̇ + α²β)(t − τ) g(τ) dτ (the stabilised boundary equation's three levels) using the
+    # closed-form kernel on a 1e-4 grid (Simpson, error ~1e-13).
     dt_fine = 1e-4
     k_fine = finite_far_field_kernel(2, 4, 0.2, dt_fine, 3.0)
     k = SampledKernel(dt=0.01, beta=k_fine.beta[::100], beta_dot=k_fine.beta_dot[::100],
@@ -75,7 +77,7 @@ def test_product_integration_is_exact_for_linear_g():
     n = k.n
     rng = np.random.default_rng(1)
     slope = rng.standard_normal(n)
-    conv = HistoryConvolution(k)
+    conv = HistoryConvolution(k, stabilization=alpha)
     times = np.concatenate([[0.0], np.sort(rng.uniform(0, 2.5, 30))])
     for t in times:
         conv.accept(t, slope * t)
@@ -84,12 +86,71 @@ def test_product_integration_is_exact_for_linear_g():
     H = known + Q @ (slope * t)
     tau = np.arange(0, t + dt_fine / 2, dt_fine)
     j = np.round((t - tau) / dt_fine).astype(int)
-    f = np.einsum("kij,kj->ki", k_fine.beta_ddot[j], slope[None] * tau[:, None])
+    kern = k_fine.beta_ddot[j] + 2 * alpha * k_fine.beta_dot[j] + alpha**2 * k_fine.beta[j]
+    f = np.einsum("kij,kj->ki", kern, slope[None] * tau[:, None])
     from scipy.integrate import simpson
 
     ref = simpson(f, x=tau, axis=0)
     # Cubic-Hermite interpolation of β at dt = 0.01 errs by ~dt⁴|β⁗|/384 ≈ 1e-10 relative.
     assert np.abs(H - ref).max() < 1e-8 * np.abs(ref).max()
+
+
+def test_kernel_antiderivatives_against_closed_form():
+    # B₁ = ∫β and B₂ = ∫B₁ of the finite far field have closed forms per mode (∫ e^{rt} = (e^{rt} − 1)/r).
+    # The Hermite-consistent cumulative rule is 4th order: at dt = 0.05 the error is ~dt⁴ max|β⁗| t/720.
+    from hexbem.farfield import finite_far_field_modes
+
+    zeta, dt, T = 0.2, 0.05, 20.0
+    k = finite_far_field_kernel(2, 4, zeta, dt, T)
+    B1, B2 = k.antiderivatives()
+    lam, V = finite_far_field_modes(2, 4)
+    disc = np.sqrt((zeta * lam) ** 2 - lam + 0j)
+    r1, r2 = -zeta * lam + disc, -zeta * lam - disc
+    t = np.arange(len(k.beta))[:, None] * dt
+    i1 = lambda r: (np.exp(r * t) - 1) / r
+    i2 = lambda r: (i1(r) - t) / r
+    series = lambda w: np.einsum("iq,tq,jq->tij", V, np.real(w), V)
+    ref1 = series((i1(r1) - i1(r2)) / (r1 - r2))
+    ref2 = series((i2(r1) - i2(r2)) / (r1 - r2))
+    assert np.abs(B1 - ref1).max() < 1e-7 * np.abs(ref1).max()
+    assert np.abs(B2 - ref2).max() < 1e-7 * np.abs(ref2).max()
+
+
+@pytest.fixture(scope="module")
+def halfplane_N2_kernel():
+    from hexbem.kernel import compute_kernel
+
+    return compute_kernel(2, 0.2, 60.0, 0.05, 1e-8).kernel
+
+
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+def test_stabilised_boundary_equation_does_not_drift(tmp_path, halfplane_N2_kernel, alpha):
+    # The boundary equation is enforced at the level of accelerations (Eq. 46), so a uniform translation
+    # of the near field is a null mode of its error: without feedback (α = 0) IDA's and the product rule's
+    # errors integrate into a rigid drift that grows linearly in t (measured at t = 60: 7e-4 relative L2,
+    # late error 4e-4 of the peak). With α = 1 the constraint u_Γ + β*g = 0 is restored at rate 1 and the
+    # error stays at the solver's level (measured 5.5e-6 and 4e-8), against the half-plane response by
+    # inverse Laplace (independent of the time-domain machinery).
+    from hexbem.halfplane import time_response
+    from hexbem.simulation import build_dae
+    from hexbem.solver import integrate
+
+    d = tmp_path / "c"
+    d.mkdir()
+    (d / "case.toml").write_text(f"""[lattice]\nN = 2\n[nonlinearity]\nenabled = false\ngeometry = "linear"
+[load]\namplitude = 1.0e5\n[time]\nend = 60.0\noutput_interval = 0.25\n[boundary]\nstabilization = {alpha}\n[output]\nreceivers = [[0, 0]]\n""")
+    case = load_case(d)
+    dae, lat, _, _ = build_dae(case, kernel=halfplane_N2_kernel)
+    t = np.arange(1, 241) * 0.25
+    hist = integrate(dae, t, rtol=1e-7, atol=1e-11, stops=(case.pulse().duration,))
+    assert hist.complete, hist.message
+    u = np.array(hist.y)[:, : 2 * lat.n_particles].reshape(len(t), -1, 2)[:, lat.index(0, 0)]
+    ref = time_response((0, 0), case.load.direction, case.pulse(), [(0, 0)], t, zeta=0.2).values[:, 0]
+    late = np.abs(u - ref)[-20:].max() / np.abs(ref).max()
+    if alpha:
+        assert _rel(u, ref) < 3e-5 and late < 1e-6
+    else:
+        assert late > 1e-5          # the drift this feedback removes is real
 
 
 def test_linear_bem_equals_the_lattice_it_stands_for(tmp_path):
@@ -130,7 +191,8 @@ def test_recursive_modal_far_field_equals_direct_and_lattice(tmp_path, nonlinear
     assert energy_balance(rec) < 1e-7
 
 
-def test_modal_convolution_matches_history_convolution():
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+def test_modal_convolution_matches_history_convolution(alpha):
     # Same far field, two representations: for a random smooth g(t) sampled at irregular accepted times,
     # H(t) from the modal recursion equals the product-integrated sampled-kernel H(t). The sampled kernel's
     # cubic-Hermite interpolation at dt = 0.005 limits the agreement to ~1e-9 relative.
@@ -140,8 +202,8 @@ def test_modal_convolution_matches_history_convolution():
 
     lam, V = finite_far_field_modes(2, 4)
     mf = np.repeat(build_lattice(2).far_mass_gamma, 2)
-    modal = ModalConvolution(lam, V, 0.2, np.diag(1 / mf))
-    direct = HistoryConvolution(finite_far_field_kernel(2, 4, 0.2, 0.005, 3.0))
+    modal = ModalConvolution(lam, V, 0.2, np.diag(1 / mf), stabilization=alpha)
+    direct = HistoryConvolution(finite_far_field_kernel(2, 4, 0.2, 0.005, 3.0), stabilization=alpha)
     rng = np.random.default_rng(3)
     a, w = rng.standard_normal((2, V.shape[0])), rng.uniform(0.5, 2.0, V.shape[0])
     g = lambda t: a[0] * np.sin(w * t) + a[1] * t * t
