@@ -97,8 +97,11 @@ def far_field_kernel(case, t_end: float | None = None, progress=None):
     if b.far_field == "finite":
         return finite_far_field_kernel(case.lattice.N, b.far_field_N, zeta, b.kernel_dt, t_end)
     if b.kernel == "recursive":
-        raise UnsupportedCase("boundary.kernel = 'recursive' with the half-plane far field needs its modal fit, "
-                              "which this version does not have yet; use kernel = 'direct'")
+        # The half-plane's compliance as damped oscillators (block Gauss quadrature of its Stieltjes
+        # measure, hexbem.modal), accurate on the window (0, t_end]; fitted once per case and reused.
+        from .modal import modal_fit_for_case
+
+        return modal_fit_for_case(case, t_end=t_end, progress=progress).convolution()
     from .kernel import kernel_for_case
 
     return kernel_for_case(case, progress=progress, t_end=t_end).kernel

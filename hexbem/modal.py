@@ -1,0 +1,698 @@
+r"""A passive modal representation of the half-plane compliance β(s) on Γ (recursive far field).
+
+What it computes
+----------------
+By the correspondence principle (CONVENTIONS §4) β(s) = β0(w)/(1 + 2ζs), w = −s²/(1 + 2ζs), and
+β0 is the Γ-block of the resolvent of the far field's symmetric positive operator A = M^{-1/2} K M^{-1/2}
+(far-field triangles, undamped; K, M from :func:`hexbem.farfield.far_field_patch`):
+
+    β0(w) = D E_Γᵀ (A − w)⁻¹ E_Γ D = ∫ dμ(λ) / (λ − w),   D = M_F^{-1/2},
+
+a matrix Stieltjes function with a PSD matrix measure μ of total mass μ([0, ∞)) = M_F⁻¹ on the bulk
+band [0, 2] plus the Γ-localised eigenvalues just above it (N = 8: 2.00079, 2.02245 double). Any
+discretisation Σ_q W_q/(λ_q − w) with λ_q > 0 and W_q = v_q v_qᵀ gives
+
+    β(s) ≈ Σ_q v_q v_qᵀ / (s² + 2ζλ_q s + λ_q),                                    (1)
+
+a sum of damped oscillators, stable and passive by construction, which
+:class:`hexbem.convolution.ModalConvolution` advances exactly per step (Eqs. 45–46 without a history
+sum). This module chooses the discretisation: the **block Gauss quadrature of μ**, obtained by block
+Lanczos on A from the starting block E_Γ, i.e. the poles and first-block eigenvector rows of the
+block-tridiagonal (block Jacobi) matrix T_k:
+
+    β0(w) ≈ D E_1ᵀ (T_k − w)⁻¹ E_1 D = Σ_i (D Y_{1i})(D Y_{1i})ᵀ / (θ_i − w),   T_k = Y Θ Yᵀ.
+
+Every Ritz value θ_i is one pole with a rank-one residue, so the number of poles equals the number
+of rank-one components, k·n for k blocks (n = 2(3N+1)).
+
+Why this quadrature (instead of a density on the real axis and a graded rule)
+------------------------------------------------------------------------------
+* *Exact data, no boundary values.* The k-block recurrence depends only on the moments
+  m_j = [(M⁻¹K)^j M⁻¹]_ΓΓ for j ≤ 2k − 1, and m_j only sees particles within j/2 hops of Γ. So a
+  finite far-field patch with a fixed edge at dimension L = N + k + 2 gives the half-plane's T_k
+  exactly (up to rounding): the Γ-localised eigenvalues above the band, the log behaviour at λ → 0
+  and the van Hove points need no special treatment.
+* *Exact invariants.* The sum rule Σ_q W_q = D E_1ᵀ Y Yᵀ E_1 D = M_F⁻¹ holds to rounding (Y is
+  orthogonal), so s²β(s) → M_F⁻¹ and β̇(0) = M_F⁻¹ (CONVENTIONS §4); the moments Σ W_q λ_q^j = m_j
+  hold for j ≤ 2k − 1 (so β̈(0⁺) = −2ζ m_1 is exact); θ_i lies inside the spectrum's hull, so
+  0 < λ_q ≤ 2.05 (passive, stable).
+* *Accuracy in time.* T_k is a chain of k blocks; its response from block 1 equals the half-plane's
+  until the signal reflected at the chain's end returns. Measured (N = 8, ζ = 0.2, against
+  :func:`hexbem.kernel.compute_kernel`, max |Δβ̈| / max|β̈|): k = 25 blocks stays below 1e-8 up to
+  t = 42.5, k = 35 up to 66, k = 45 up to 90, k = 55 beyond 100; before that the difference is the
+  direct kernel's own error (3e-11), after it the error jumps within ~20 time units to 1e-3. Hence
+  the rule k = ceil(t_window/2.3) + 10 (:func:`blocks_for_window`), checked a posteriori.
+
+Error estimates
+---------------
+``error_t`` is max over 0 < t ≤ t_window (grid ``dt_check``) of |β̈_k − β̈_{k−Δ}| / max|β̈_k| with
+Δ = :data:`BLOCK_DELTA` = 4 blocks: the (k−Δ)-block quadrature reflects earlier, so this difference is
+essentially *its* error and overestimates the error of the k-block fit (pessimistic, like the
+coarser-resolution estimate of :mod:`hexbem.kernel`). If it exceeds ``tol``, k grows by Δ.
+``error_s`` is the same comparison of β(s) (relative to max |β_k(s)| per point) at
+:func:`check_points`, points off the spectrum in the right half-plane and near the spectral arc
+where a fit for the window can be accurate (close to s = 0 and to the arc it cannot: the true β(t)
+decays only algebraically after t_window, the fit's continuation differs by O(1) there). Neither uses the direct
+kernel; tests/test_modal.py and validation/bench_modal.py compare against it and against
+:func:`hexbem.boundary.compliance`.
+
+Costs (measured here, 2 cores shared, OPENBLAS_NUM_THREADS=1)
+-------------------------------------------------------------
+The expensive part is split from the cheap one and cached: :func:`lanczos_coefficients` (sparse
+products on the patch; independent of ζ, t_window and tol; cached per N in memory) and
+:func:`gauss_quadrature` (dense ``eigh`` of T_k per mirror parity, O((k n/2)³)). The mirror symmetry
+x → −x of the far field splits Γ into a symmetric and an antisymmetric half of n/2 dofs each, which
+makes the eigenproblems 8× cheaper than one of size k n. See validation/bench_modal.py for wall times.
+
+Units: everything is dimensionless (CONVENTIONS §1). Paper: Eqs. (7)–(8) define β, Eqs. (44)–(46) the
+boundary equation that :class:`~hexbem.convolution.ModalConvolution` evaluates with (1).
+
+>>> fit = modal_fit(1, 0.2, t_window=10.0)
+>>> bool(fit.error_t < 1e-8), fit.n_poles == fit.vectors.shape[1]
+(True, True)
+>>> bool(np.allclose(fit.vectors @ fit.vectors.T, np.diag(inverse_far_mass(1)), rtol=0, atol=1e-14))
+True
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time as _time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Mapping
+
+import numpy as np
+import scipy.sparse as sp
+
+from . import __version__
+from . import geometry as geo
+from . import greens as gr
+from .farfield import far_field_patch
+
+__all__ = [
+    "MODAL_CODE_VERSION", "BLOCK_DELTA", "check_points", "ModalFit", "LanczosCoefficients", "modal_fit",
+    "lanczos_coefficients", "gauss_quadrature", "parity_bases", "blocks_for_window", "modal_series",
+    "modal_compliance", "modal_kernels", "modal_hash", "save_modal_fit", "load_modal_fit", "modal_path",
+    "modal_fit_for_case", "inverse_far_mass",
+]
+
+#: Bumped whenever the numerics of the fit change (part of :func:`modal_hash`).
+MODAL_CODE_VERSION = "modal-1 (block Lanczos Gauss quadrature, parity split, k vs k-4 estimate)"
+#: Blocks between the fit and the coarser quadrature it is judged against.
+BLOCK_DELTA = 4
+def check_points(zeta: float, t_window: float) -> np.ndarray:
+    """Points s off the spectrum where a fit for the window (0, t_window] can be accurate in s.
+
+    The fit's β(t) differs from the half-plane's after t_window by O(β) (the chain's reflection), so in
+    s its error is about e^{−σ t_window} on Re s = σ, and on the imaginary axis, at distance ≈ ζΩ²
+    from the spectral arc, about e^{−ζΩ² t_window}. The points: σ_w·{1, 2, 5} and σ_w + i{0.3, 0.7, 1.0,
+    1.4} with σ_w = 20/t_window (right half-plane), and iΩ for five Ω from √(20/(ζ t_window)) to 1.6
+    (near the arc; none for ζ = 0, where the arc is the imaginary axis itself).
+
+    >>> check_points(0.2, 100.0).round(3).tolist()[:4]
+    [(0.2+0j), (0.4+0j), (1+0j), (0.2+0.3j)]
+    """
+    sw = 20.0 / float(t_window)
+    pts = [sw, 2 * sw, 5 * sw] + [sw + 1j * y for y in (0.3, 0.7, 1.0, 1.4)]
+    if zeta > 0:
+        lo = math.sqrt(20.0 / (zeta * t_window))
+        if lo < 1.6:
+            pts += [1j * y for y in np.linspace(lo, 1.6, 5)]
+    return np.asarray(pts, dtype=complex)
+
+
+def inverse_far_mass(N: int) -> np.ndarray:
+    """M_F⁻¹ per Γ dof (interleaved x, z), the measure's total mass (as :func:`hexbem.kernel.inverse_far_mass`)."""
+    from .boundary import far_field_masses
+
+    return np.repeat(1.0 / far_field_masses(N), 2)
+
+
+# ---------------------------------------------------------------------------------------------
+# The expensive part: block Lanczos recurrence of the far field from Γ, per mirror parity
+# ---------------------------------------------------------------------------------------------
+
+def parity_bases(N: int):
+    """Orthonormal bases (n, n_s) and (n, n_a) of the Γ dofs symmetric and antisymmetric under x → −x.
+
+    The mirror maps Γ particle i to 3N − i (canonical order), x to −x and z to z. Symmetric vectors
+    have u_x antisymmetric and u_z symmetric in i; for even N the middle particle (0, N) gives its z
+    to the symmetric and its x to the antisymmetric basis.
+
+    >>> S, A = parity_bases(2)
+    >>> S.shape, A.shape, bool(np.allclose(S @ S.T + A @ A.T, np.eye(14)))
+    ((14, 7), (14, 7), True)
+    """
+    N = geo._check_dimension(N)
+    J = 3 * N + 1
+    n = 2 * J
+    sym, anti = [], []
+    r = 1 / math.sqrt(2)
+    for i in range(J):
+        j = 3 * N - i
+        if i > j:
+            continue
+        for c, sign_sym in ((0, -1.0), (1, 1.0)):
+            if i == j:
+                e = np.zeros(n)
+                e[2 * i + c] = 1.0
+                (sym if c == 1 else anti).append(e)
+                continue
+            a = np.zeros(n)
+            a[2 * i + c], a[2 * j + c] = r, r * sign_sym
+            b = np.zeros(n)
+            b[2 * i + c], b[2 * j + c] = r, -r * sign_sym
+            sym.append(a)
+            anti.append(b)
+    return np.array(sym).T, np.array(anti).T
+
+
+@dataclass(frozen=True, eq=False)
+class LanczosCoefficients:
+    """Block Lanczos recurrence A Q_j = Q_{j−1} B_{j−1}ᵀ + Q_j A_j + Q_{j+1} B_j of one mirror parity.
+
+    ``diag`` (k, b, b) are the symmetric A_j, ``sub`` (k−1, b, b) the upper-triangular B_j, ``basis``
+    (n, b) the parity's Γ basis (starting block E_Γ·basis), ``scale`` (n,) = M_F^{-1/2} per dof. The
+    first k blocks are those of the half-plane (the patch's fixed edge is beyond their reach).
+    """
+
+    N: int
+    parity: str
+    diag: np.ndarray
+    sub: np.ndarray
+    basis: np.ndarray
+    scale: np.ndarray
+    seconds: float
+    min_subdiagonal: float
+
+    @property
+    def blocks(self) -> int:
+        return len(self.diag)
+
+
+def _hop_levels(K, n: int) -> np.ndarray:
+    """Graph distance (in couplings of K) of every dof from the first n (the Γ dofs)."""
+    pattern = (abs(K) > 0).astype(np.int8).tocsr()
+    level = np.full(K.shape[0], -1, dtype=np.int64)
+    level[:n] = 0
+    frontier = np.zeros(K.shape[0], dtype=np.int8)
+    frontier[:n] = 1
+    lvl = 0
+    while frontier.any():
+        lvl += 1
+        reach = (pattern @ frontier) > 0
+        new = reach & (level < 0)
+        level[new] = lvl
+        frontier = new.astype(np.int8)
+    level[level < 0] = lvl + 1                                 # unreachable (none expected)
+    return level
+
+
+def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
+    """k blocks of the block Lanczos recurrence of the symmetric sparse A from the orthonormal Q0.
+
+    Vectors of block j are supported on the dofs within j hops of Γ (the first ``levels_cum[j]``
+    rows, dofs sorted by level), so every product works on that prefix only. Each new block is
+    reorthogonalised once more against the two previous ones (local reorthogonalisation).
+    """
+    D, b = Q0.shape
+    top = len(levels_cum) - 1
+    Q = Q0.copy()
+    Qp = np.zeros_like(Q0)
+    Bp = np.zeros((b, b))
+    diag, sub = [], []
+    min_sub = np.inf
+    for j in range(k):
+        c = levels_cum[min(j, top)]
+        r = levels_cum[min(j + 1, top)]
+        W = A[:r, :c] @ Q[:c]
+        W -= Qp[:r] @ Bp.T
+        Aj = Q[:r].T @ W
+        Aj = 0.5 * (Aj + Aj.T)
+        W -= Q[:r] @ Aj
+        W -= Q[:r] @ (Q[:r].T @ W)
+        W -= Qp[:r] @ (Qp[:r].T @ W)
+        diag.append(Aj)
+        if progress is not None:
+            progress(offset + j + 1, total)
+        if j == k - 1:
+            break
+        Qn, R = np.linalg.qr(W)
+        # A sign convention that makes B_j's diagonal positive (unique QR).
+        sgn = np.where(np.diag(R) < 0, -1.0, 1.0)
+        Qn, R = Qn * sgn, sgn[:, None] * R
+        min_sub = min(min_sub, float(np.abs(np.diag(R)).min()))
+        if min_sub < 1e-10:
+            raise RuntimeError(f"block Lanczos deflated at block {j + 1} (|diag B_j| = {min_sub:.2e}); "
+                               "the recurrence of the far field from Γ should not terminate")
+        sub.append(R)
+        Qp, Bp = Q, R
+        Q = np.zeros_like(Q0)
+        Q[:r] = Qn
+    return np.array(diag), np.array(sub).reshape(-1, b, b), min_sub
+
+
+#: N → the coefficients with the most blocks computed so far in this process (ζ-independent).
+_CACHE: dict = {}
+
+
+def _compute_lanczos(N: int, blocks: int, progress=None):
+    t0 = _time.perf_counter()
+    K, m, n = far_field_patch(N, N + blocks + 2)
+    levels = _hop_levels(K, n)
+    order = np.argsort(levels, kind="stable")                  # Γ dofs (level 0) stay first, in order
+    cum = np.searchsorted(levels[order], np.arange(levels.max() + 1), side="right")
+    d = 1.0 / np.sqrt(m[order])
+    A = (sp.diags(d) @ K.tocsr()[order][:, order] @ sp.diags(d)).tocsr()
+    out = []
+    for i, (parity, basis) in enumerate(zip(("symmetric", "antisymmetric"), parity_bases(N))):
+        Q0 = np.zeros((K.shape[0], basis.shape[1]))
+        Q0[:n] = basis
+        diag, sub, min_sub = _block_lanczos(A, cum, Q0, blocks, progress, i * blocks, 2 * blocks)
+        out.append((parity, diag, sub, basis, min_sub))
+    seconds = _time.perf_counter() - t0
+    scale = np.sqrt(inverse_far_mass(N))
+    return tuple(LanczosCoefficients(N, p, dg, sb, bs, scale, seconds, ms) for p, dg, sb, bs, ms in out)
+
+
+def lanczos_coefficients(N: int, blocks: int, progress: Callable[[int, int], None] | None = None):
+    """The first ``blocks`` blocks of the far field's block Lanczos recurrence from Γ, both parities.
+
+    Returns ``(symmetric, antisymmetric)`` :class:`LanczosCoefficients`. Independent of ζ: one
+    computation serves every damping ratio, window and tolerance (kept in memory per N; a request
+    for fewer blocks than already computed reuses the prefix). ``progress(done, total)`` per block
+    (total = 2·blocks).
+
+    >>> s, a = lanczos_coefficients(1, 3)
+    >>> s.diag.shape, a.diag.shape, s.sub.shape
+    ((3, 4, 4), (3, 4, 4), (2, 4, 4))
+    """
+    N = geo._check_dimension(N)
+    blocks = int(blocks)
+    if blocks < 1:
+        raise ValueError(f"blocks must be >= 1, got {blocks}")
+    have = _CACHE.get(N)
+    if have is None or have[0].blocks < blocks:
+        have = _CACHE[N] = _compute_lanczos(N, blocks, progress)
+    return tuple(_prefix(c, blocks) for c in have)
+
+
+def _prefix(c: LanczosCoefficients, k: int) -> LanczosCoefficients:
+    if k == c.blocks:
+        return c
+    return LanczosCoefficients(c.N, c.parity, c.diag[:k], c.sub[: k - 1], c.basis, c.scale, c.seconds,
+                               c.min_subdiagonal)
+
+
+# ---------------------------------------------------------------------------------------------
+# The cheap part: Gauss quadrature from the recurrence, and the modal series
+# ---------------------------------------------------------------------------------------------
+
+def _block_jacobi(c: LanczosCoefficients, k: int) -> np.ndarray:
+    b = c.diag.shape[1]
+    T = np.zeros((k * b, k * b))
+    for j in range(k):
+        T[j * b:(j + 1) * b, j * b:(j + 1) * b] = c.diag[j]
+        if j + 1 < k:
+            T[(j + 1) * b:(j + 2) * b, j * b:(j + 1) * b] = c.sub[j]
+            T[j * b:(j + 1) * b, (j + 1) * b:(j + 2) * b] = c.sub[j].T
+    return T
+
+
+def _parity_quadrature(c: LanczosCoefficients, k: int):
+    """(poles, U): Ritz values of T_k and the first block rows of its eigenvectors (b, k b)."""
+    if k > c.blocks:
+        raise ValueError(f"{k} blocks requested, {c.blocks} computed")
+    theta, Y = np.linalg.eigh(_block_jacobi(c, k))
+    return theta, np.ascontiguousarray(Y[: c.diag.shape[1]])
+
+
+def gauss_quadrature(coefficients, k: int):
+    """Poles (P,) and rank-one residue vectors (n, P) of the k-block Gauss quadrature, P = k·n.
+
+    β0(w) ≈ Σ_q v_q v_qᵀ / (λ_q − w), in the canonical Γ order (CONVENTIONS §2), sorted by pole.
+
+    >>> lam, V = gauss_quadrature(lanczos_coefficients(1, 3), 3)
+    >>> lam.shape, V.shape, bool(lam.min() > 0)
+    ((24,), (8, 24), True)
+    """
+    return _assemble(coefficients, [_parity_quadrature(c, k) for c in coefficients])
+
+
+def modal_series(t, poles, zeta: float, derivative: int = 2) -> np.ndarray:
+    """Impulse responses of z̈ + 2ζλż + λz = δ(t): z (0), ż (1) or z̈ (2, the t > 0 part) at times t, (T, P).
+
+    β(t) = Σ_q W_q z_q(t), β̇ = Σ W_q ż_q, β̈ = L⁻¹[s²β − ΣW_q] = Σ W_q z̈_q (no Dirac).
+    """
+    lam = np.asarray(poles, dtype=float)
+    t = np.asarray(t, dtype=float).ravel()
+    disc = np.sqrt((zeta * lam) ** 2 - lam + 0j)
+    r1, r2 = -zeta * lam + disc, -zeta * lam - disc
+    e1, e2 = np.exp(np.outer(t, r1)), np.exp(np.outer(t, r2))
+    return np.real((r1**derivative * e1 - r2**derivative * e2) / (r1 - r2))
+
+
+def modal_compliance(s, poles, vectors, zeta: float) -> np.ndarray:
+    """β(s) = Σ_q v_q v_qᵀ / (s² + 2ζλ_q s + λ_q), shape s.shape + (n, n)."""
+    s = np.asarray(s, dtype=complex)
+    lam = np.asarray(poles, dtype=float)
+    V = np.asarray(vectors, dtype=float)
+    den = s.ravel()[:, None] ** 2 + 2 * zeta * lam[None, :] * s.ravel()[:, None] + lam[None, :]
+    out = np.einsum("iq,pq,jq->pij", V, 1.0 / den, V, optimize=True)
+    return out.reshape(s.shape + (V.shape[0], V.shape[0]))
+
+
+def modal_kernels(t, poles, vectors, zeta: float, derivatives=(0, 1, 2), chunk: int = 512):
+    """(β, β̇, β̈)(t) of the modal sum (or those of ``derivatives``), each (len(t), n, n)."""
+    t = np.asarray(t, dtype=float).ravel()
+    V = np.asarray(vectors, dtype=float)
+    n = V.shape[0]
+    VV = (V[:, None, :] * V[None, :, :]).reshape(n * n, -1)
+    out = [np.empty((t.size, n, n)) for _ in derivatives]
+    for a in range(0, t.size, chunk):
+        sl = slice(a, a + chunk)
+        for o, d in zip(out, derivatives):
+            o[sl] = (modal_series(t[sl], poles, zeta, d) @ VV.T).reshape(-1, n, n)
+    return tuple(out)
+
+
+def _parity_ddot(t, c: LanczosCoefficients, theta, U, zeta):
+    """β̈(t) contribution of one parity in canonical coordinates, (len(t), n, n).
+
+    Evaluated as C G(t) Cᵀ with G = U diag(z̈(t)) Uᵀ in the parity's b = n/2 coordinates and
+    C = M_F^{-1/2}·basis (n, b): a quarter of the work of the canonical outer products.
+    """
+    C = c.scale[:, None] * c.basis
+    b = U.shape[0]
+    UU = (U[:, None, :] * U[None, :, :]).reshape(b * b, -1)
+    G = (modal_series(t, theta, zeta, 2) @ UU.T).reshape(-1, b, b)
+    return np.einsum("ia,tab,jb->tij", C, G, C, optimize=True)
+
+
+def _estimate_t(coefficients, quads, quads_coarse, zeta, t):
+    """max_t |β̈_k − β̈_{k−Δ}| / max_t |β̈_k| over the grid t (parity-wise evaluation)."""
+    n = coefficients[0].scale.size
+    diff = np.zeros(t.size)
+    peak = 0.0
+    for a in range(0, t.size, 256):
+        sl = slice(a, a + 256)
+        fine = np.zeros((len(t[sl]), n, n))
+        coarse = np.zeros_like(fine)
+        for c, (th, U), (th2, U2) in zip(coefficients, quads, quads_coarse):
+            fine += _parity_ddot(t[sl], c, th, U, zeta)
+            coarse += _parity_ddot(t[sl], c, th2, U2, zeta)
+        diff[sl] = np.abs(fine - coarse).max(axis=(1, 2))
+        peak = max(peak, float(np.abs(fine).max()))
+    return float(diff.max() / peak), diff / peak
+
+
+def _assemble(coefficients, quads):
+    poles, vecs = [], []
+    for c, (theta, U) in zip(coefficients, quads):
+        poles.append(theta)
+        vecs.append(c.scale[:, None] * (c.basis @ U))
+    lam = np.concatenate(poles)
+    V = np.concatenate(vecs, axis=1)
+    order = np.argsort(lam, kind="stable")
+    return lam[order], V[:, order]
+
+
+# ---------------------------------------------------------------------------------------------
+# The fit
+# ---------------------------------------------------------------------------------------------
+
+def blocks_for_window(t_window: float) -> int:
+    """Blocks of the quadrature for a window: ceil(t_window / 2.3) + 10 (measured reflection rule).
+
+    >>> blocks_for_window(100.0), blocks_for_window(200.0)
+    (54, 97)
+    """
+    return int(math.ceil(float(t_window) / 2.3)) + 10
+
+
+@dataclass(frozen=True, eq=False)
+class ModalFit:
+    """A passive modal compliance β(s) ≈ Σ_q v_q v_qᵀ / (s² + 2ζλ_q s + λ_q) on Γ (dimensionless).
+
+    Attributes
+    ----------
+    N, zeta : near-field dimension and damping ratio.
+    t_window, tol : the time window (0, t_window] and the target the fit was chosen for.
+    poles : (P,) λ_q > 0, ascending (frequency squared of the undamped far field).
+    vectors : (n, P) residue vectors v_q in the canonical Γ order, n = 2(3N+1); every pole has a
+        rank-one residue, so P is both the number of poles and of rank-one components.
+    error_t : estimated max |Δβ̈(t)| / max |β̈| over the window (see the module docstring).
+    error_s : estimated max |Δβ(s)| / max|β(s)| over :func:`check_points` (per point: ``info``).
+    blocks : quadrature blocks k (P = k n).
+    info : provenance and diagnostics (hash, timings, sum-rule and moment residuals, per-point errors).
+    """
+
+    N: int
+    zeta: float
+    t_window: float
+    tol: float
+    poles: np.ndarray
+    vectors: np.ndarray
+    error_t: float
+    error_s: float
+    blocks: int
+    info: Mapping = field(default_factory=dict)
+
+    @property
+    def n_poles(self) -> int:
+        return int(self.poles.size)
+
+    @property
+    def n_components(self) -> int:
+        return int(self.vectors.shape[1])
+
+    @property
+    def reached(self) -> bool:
+        return bool(self.error_t <= self.tol)
+
+    def compliance(self, s) -> np.ndarray:
+        """β(s) of the fit, shape s.shape + (n, n)."""
+        return modal_compliance(s, self.poles, self.vectors, self.zeta)
+
+    def kernels(self, t, derivatives=(0, 1, 2)):
+        """(β, β̇, β̈)(t) of the fit (closed-form oscillator originals), each (len(t), n, n)."""
+        return modal_kernels(t, self.poles, self.vectors, self.zeta, derivatives)
+
+    def convolution(self, stabilization: float = 0.0):
+        """The recursive history convolution :class:`~hexbem.convolution.ModalConvolution` of this fit."""
+        from .convolution import ModalConvolution
+
+        conv = ModalConvolution(self.poles, self.vectors, self.zeta, np.diag(inverse_far_mass(self.N)))
+        if stabilization:
+            conv.stabilization = stabilization
+        return conv
+
+
+def _check(N, zeta, t_window, tol):
+    N = geo._check_dimension(N)
+    zeta = gr.check_zeta(zeta)
+    for name, v in (("t_window", t_window), ("tol", tol)):
+        if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+    if tol >= 1:
+        raise ValueError(f"tol must be < 1 (relative accuracy), got {tol!r}")
+    if zeta * zeta * gr.W_MAX_INTERFACE >= 1 - 1e-6:
+        raise ValueError(f"zeta = {zeta} makes some far-field modes (nearly) critically damped, which "
+                         "ModalConvolution does not support; the modal fit needs zeta^2 * 2.05 < 1")
+    return N, zeta, float(t_window), float(tol)
+
+
+def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1e-8,
+              progress: Callable[[int, int], None] | None = None, blocks: int | None = None,
+              dt_check: float = 0.1, max_growth: int = 6) -> ModalFit:
+    """The half-plane far field's compliance on Γ as damped oscillators, accurate on 0 < t ≤ t_window.
+
+    Block Gauss quadrature of the Stieltjes measure of β0 (module docstring): k blocks, starting
+    from :func:`blocks_for_window` (or ``blocks``), grown by :data:`BLOCK_DELTA` while the estimate
+    ``error_t`` (β̈ of k against k − Δ blocks on the grid ``dt_check``) exceeds ``tol``, at most
+    ``max_growth`` times (then the result has ``reached`` False; this function does not refuse,
+    :func:`modal_fit_for_case` does). ``progress(done, total)`` is called per Lanczos block
+    (total = 2·blocks; not called when the recurrence is already in memory).
+
+    Returns a :class:`ModalFit` (dimensionless; Eqs. 7–8 and 44–46; CONVENTIONS §4).
+    """
+    t0 = _time.perf_counter()
+    N, zeta, t_window, tol = _check(N, zeta, t_window, tol)
+    k = int(blocks) if blocks is not None else blocks_for_window(t_window)
+    k = max(k, BLOCK_DELTA + 1)
+    budget = k + BLOCK_DELTA * (max_growth if blocks is None else 0)
+    coeffs = lanczos_coefficients(N, k if blocks is not None else k + BLOCK_DELTA, progress)
+    t = dt_check * np.arange(1, int(math.ceil(t_window / dt_check - 1e-9)) + 1)
+    timing = {"eigh": 0.0, "estimate": 0.0}
+    cache = {}
+
+    def quads(kk):
+        nonlocal coeffs
+        if kk not in cache:
+            if kk > coeffs[0].blocks:
+                coeffs = lanczos_coefficients(N, min(budget, kk + BLOCK_DELTA), progress)
+            a = _time.perf_counter()
+            cache[kk] = tuple(_parity_quadrature(c, kk) for c in coeffs)
+            timing["eigh"] += _time.perf_counter() - a
+        return cache[kk]
+
+    history = []
+    while True:
+        fine, coarse = quads(k), quads(k - BLOCK_DELTA)
+        a = _time.perf_counter()
+        err_t, err_hist = _estimate_t(coeffs, fine, coarse, zeta, t)
+        timing["estimate"] += _time.perf_counter() - a
+        history.append((k, err_t))
+        if err_t <= tol or k + BLOCK_DELTA > budget:
+            break
+        cache.pop(k - BLOCK_DELTA, None)
+        k += BLOCK_DELTA
+    lam, V = _assemble(coeffs, fine)
+    lam_c, V_c = _assemble(coeffs, coarse)
+    s_check = check_points(zeta, t_window)
+    b_f = modal_compliance(s_check, lam, V, zeta)
+    b_c = modal_compliance(s_check, lam_c, V_c, zeta)
+    err_s_pts = np.abs(b_f - b_c).max(axis=(1, 2)) / np.abs(b_f).max(axis=(1, 2))
+    # invariants: sum rule and moments (against the exact moments of the patch, hexbem.kernel.MomentSeries)
+    minv = inverse_far_mass(N)
+    sum_rule = float(np.abs(V @ V.T - np.diag(minv)).max() / minv.max())
+    wall = _time.perf_counter() - t0
+    info = {
+        "hash": modal_hash(N, zeta, t_window, tol, dt_check),
+        "code_version": MODAL_CODE_VERSION,
+        "method": "block Gauss quadrature (block Lanczos from Gamma on the far-field patch, both parities)",
+        "block_delta": BLOCK_DELTA,
+        "dt_check": dt_check,
+        "growth_history": history,
+        "error_t_history": err_hist,
+        "error_s_points": err_s_pts,
+        "s_check": s_check,
+        "sum_rule_residual": sum_rule,
+        "min_pole": float(lam.min()),
+        "max_pole": float(lam.max()),
+        "min_subdiagonal": min(c.min_subdiagonal for c in coeffs),
+        "time_lanczos": coeffs[0].seconds,
+        "time_eigh": timing["eigh"],
+        "time_estimate": timing["estimate"],
+        "wall_time": wall,
+        "hexbem_version": __version__,
+    }
+    return ModalFit(N=N, zeta=zeta, t_window=t_window, tol=tol, poles=lam, vectors=V, error_t=err_t,
+                    error_s=float(err_s_pts.max()), blocks=k, info=info)
+
+
+# ---------------------------------------------------------------------------------------------
+# Storage beside the kernels of a case
+# ---------------------------------------------------------------------------------------------
+
+def modal_hash(N: int, zeta: float, t_window: float, tol: float, dt_check: float = 0.1) -> str:
+    """SHA-256 (hex) of what determines a fit: N, ζ, t_window, tol, dt_check and :data:`MODAL_CODE_VERSION`.
+
+    >>> modal_hash(8, 0.2, 100.0, 1e-8) == modal_hash(8, 0.2, 100, 1e-8)
+    True
+    >>> modal_hash(8, 0.2, 100.0, 1e-8) == modal_hash(8, 0.2, 200.0, 1e-8)
+    False
+    """
+    doc = {"code": MODAL_CODE_VERSION, "N": int(N), "zeta": repr(float(zeta)), "t_window": repr(float(t_window)),
+           "tol": repr(float(tol)), "dt_check": repr(float(dt_check))}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
+
+
+def _jsonable(obj):
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, np.ndarray):
+        return [_jsonable(x) for x in obj.tolist()]
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(x) for x in obj]
+    if isinstance(obj, complex):
+        return [obj.real, obj.imag]
+    if isinstance(obj, (np.floating, np.integer)):
+        return obj.item()
+    return obj
+
+
+def save_modal_fit(fit: ModalFit, path) -> Path:
+    """Write a fit to netCDF (atomic, float64): ``poles`` (pole), ``vectors`` (row, pole), attributes."""
+    import xarray as xr
+
+    from .results import REFERENCE, write_dataset
+
+    n = fit.vectors.shape[0]
+    parts = np.asarray(geo.interface(fit.N), dtype=np.int32)
+    ds = xr.Dataset(
+        {"poles": xr.Variable(("pole",), fit.poles, {"units": "1", "long_name": "pole lambda_q (frequency squared, undamped)"}),
+         "vectors": xr.Variable(("row", "pole"), fit.vectors,
+                                {"units": "1", "long_name": "rank-one residue vector v_q on Gamma (canonical order)"})},
+        coords={"row": ("row", np.arange(n, dtype=np.int32)),
+                "dof_m": ("row", np.repeat(parts[:, 0], 2)), "dof_n": ("row", np.repeat(parts[:, 1], 2)),
+                "dof_component": ("row", np.tile(np.array([0, 1], dtype=np.int8), n // 2))})
+    info = {k: v for k, v in fit.info.items() if k not in ("hash", "error_t_history")}
+    ds.attrs.update({
+        "title": f"hexbem modal far-field compliance on Gamma, N = {fit.N}",
+        "references": REFERENCE, "hexbem_version": __version__, "N": np.int32(fit.N), "zeta": fit.zeta,
+        "t_window": fit.t_window, "tol": fit.tol, "error_t": fit.error_t, "error_s": fit.error_s,
+        "blocks": np.int32(fit.blocks), "modal_hash": str(fit.info["hash"]),
+        "info": json.dumps(_jsonable(info)),
+    })
+    return write_dataset(ds, path)
+
+
+def load_modal_fit(path) -> ModalFit:
+    """Read a fit written by :func:`save_modal_fit`."""
+    from .results import read_dataset
+
+    ds = read_dataset(path)
+    if "poles" not in ds or "modal_hash" not in ds.attrs:
+        raise ValueError(f"{path}: not a hexbem modal fit file")
+    info = json.loads(ds.attrs.get("info", "{}"))
+    info.update(hash=str(ds.attrs["modal_hash"]), path=str(path))
+    return ModalFit(N=int(ds.attrs["N"]), zeta=float(ds.attrs["zeta"]), t_window=float(ds.attrs["t_window"]),
+                    tol=float(ds.attrs["tol"]), poles=np.asarray(ds.poles.values, dtype=float),
+                    vectors=np.ascontiguousarray(ds.vectors.values, dtype=float),
+                    error_t=float(ds.attrs["error_t"]), error_s=float(ds.attrs["error_s"]),
+                    blocks=int(ds.attrs["blocks"]), info=info)
+
+
+def modal_path(case) -> Path:
+    """Where a case keeps its modal fit: ``case.directory / "kernels" / f"modal-N{N}.nc"``."""
+    return Path(case.directory) / "kernels" / f"modal-N{case.lattice.N}.nc"
+
+
+def modal_fit_for_case(case, t_end: float | None = None, progress=None) -> ModalFit:
+    """The modal fit of a ``bem`` case with the half-plane far field: reuse its file, else fit and store.
+
+    N = ``case.lattice.N``, ζ = ``case.medium.damping_ratio``, window = ``t_end`` (default
+    ``case.time.end``), tol = ``case.boundary.kernel_tolerance``. The file :func:`modal_path` is reused
+    when its ``modal_hash`` matches; a fit is written only if its estimate meets the tolerance.
+
+    Raises ``ValueError`` ("requested accuracy not reached …") when it does not.
+    """
+    N = case.lattice.N
+    zeta = float(case.medium.damping_ratio)
+    t_win = float(case.time.end if t_end is None else t_end)
+    tol = float(case.boundary.kernel_tolerance)
+    path = modal_path(case)
+    want = modal_hash(N, zeta, t_win, tol)
+    fit = None
+    if path.is_file():
+        try:
+            old = load_modal_fit(path)
+            if old.info.get("hash") == want:
+                fit = old
+                fit.info["origin"] = "reused"
+        except (OSError, ValueError, RuntimeError, KeyError):
+            fit = None
+    if fit is None:
+        fit = modal_fit(N, zeta, t_win, tol, progress=progress)
+        if not fit.reached:
+            raise ValueError(f"requested accuracy not reached: modal fit estimate {fit.error_t:.2e} > tolerance "
+                             f"{tol:.2e} (N = {N}, t_window = {t_win:g}, {fit.blocks} blocks); raise "
+                             "[boundary] kernel_tolerance")
+        save_modal_fit(fit, path)
+        fit.info["origin"] = "computed"
+        fit.info["path"] = str(path)
+    return fit
