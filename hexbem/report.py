@@ -403,6 +403,8 @@ class Plan:
     common_overrides: dict = field(default_factory=dict)
     tolerances: tuple = ((1e-5, 1e-9), (1e-6, 1e-10), (1e-7, 1e-11), (1e-8, 1e-12), (1e-9, 1e-13))
     kernel_dts: tuple = (0.2, 0.1, 0.05, 0.025)
+    #: boundary.stabilization values (0 = off: a table row, not on the log-scale figure)
+    stabilizations: tuple = (0.0, 0.25, 1.0, 4.0)
     kernel_tolerances: tuple = (1e-5, 1e-8)
     ilt_tolerances: tuple = (1e-4, 1e-6, 1e-8, 1e-10)
     reference_tolerance: tuple = (1e-10, 1e-14)
@@ -871,7 +873,8 @@ def _defaults():
 
     return {"rtol": SCHEMA["solver"]["rtol"].default, "atol": SCHEMA["solver"]["atol"].default,
             "kernel_dt": SCHEMA["boundary"]["kernel_dt"].default,
-            "kernel_tolerance": SCHEMA["boundary"]["kernel_tolerance"].default}
+            "kernel_tolerance": SCHEMA["boundary"]["kernel_tolerance"].default,
+            "stabilization": SCHEMA["boundary"]["stabilization"].default}
 
 
 def _recommend(values, errors, threshold, loosest="max"):
@@ -1240,50 +1243,39 @@ def _convergence(plan, runner, rep, lin_data, lin_base, far_field, defaults, r_b
 
     rows, sweeps = [], []
     tight = min(plan.tolerances) if plan.tolerances else plan.reference_tolerance
-    # (a) solver tolerances
+    def sweep(title, axis, row_name, values, override, label, default, tight_solver=True, plotted=None):
+        """One parameter sweep of the linear case; ``plotted`` picks the values on the (log) figure."""
+        vals, errs, walls = [], [], []
+        for v in values:
+            extra = {"solver": {"rtol": tight[0], "atol": tight[1]}} if tight_solver else {}
+            o = _minimal(_deep(lin_base, bnd, override(v), extra), lin_data)
+            tag = f"{v[0]:g}" if isinstance(v, tuple) else f"{v:g}"
+            res = runner.run(_spec(f"conv-{label}{tag}", src, o, f"convergence: {row_name} {tag}"))
+            e = err(res)
+            rows.append((row_name, f"{v:g}" if not isinstance(v, tuple) else " / ".join(f"{x:g}" for x in v), e,
+                         res.wall, int(res.ds.attrs.get("solver_steps", 0)), res))
+            if plotted is None or plotted(v):
+                vals.append(v[0] if isinstance(v, tuple) else v)
+                errs.append(e)
+                walls.append(res.wall)
+        sweeps.append({"name": axis, "values": vals, "errors": errs, "wall": walls, "default": default,
+                       "title": title})
+
     if plan.tolerances:
-        vals, errs, walls = [], [], []
-        for rt, at in plan.tolerances:
-            o = _minimal(_deep(lin_base, bnd, {"solver": {"rtol": rt, "atol": at}}), lin_data)
-            res = runner.run(_spec(f"conv-rtol{rt:g}", src, o, f"convergence: rtol {rt:g}, atol {at:g}"))
-            e = err(res)
-            vals.append(rt)
-            errs.append(e)
-            walls.append(res.wall)
-            rows.append(("rtol (atol = 1e-4 rtol)", f"{rt:g} / {at:g}", e, res.wall,
-                         int(res.ds.attrs.get("solver_steps", 0)), res))
-        sweeps.append({"name": "IDA rtol (atol = 1e-4 rtol)", "values": vals, "errors": errs, "wall": walls,
-                       "default": defaults["rtol"], "title": "solver tolerances"})
-    # (b) kernel time step, at the tightest tolerances so that it alone shows
+        sweep("solver tolerances", "IDA rtol (atol = 1e-4 rtol)", "rtol (atol = 1e-4 rtol)", plan.tolerances,
+              lambda v: {"solver": {"rtol": v[0], "atol": v[1]}}, "rtol", defaults["rtol"], tight_solver=False)
+    # Each of the others at the tightest tolerances, so that it alone shows.
     if plan.kernel_dts:
-        vals, errs, walls = [], [], []
-        for dt in plan.kernel_dts:
-            o = _minimal(_deep(lin_base, bnd, {"boundary": {"kernel_dt": dt},
-                                               "solver": {"rtol": tight[0], "atol": tight[1]}}), lin_data)
-            res = runner.run(_spec(f"conv-kdt{dt:g}", src, o, f"convergence: kernel_dt {dt:g}"))
-            e = err(res)
-            vals.append(dt)
-            errs.append(e)
-            walls.append(res.wall)
-            rows.append((f"kernel_dt (rtol {tight[0]:g})", f"{dt:g}", e, res.wall,
-                         int(res.ds.attrs.get("solver_steps", 0)), res))
-        sweeps.append({"name": "kernel_dt (1/ω0)", "values": vals, "errors": errs, "wall": walls,
-                       "default": defaults["kernel_dt"], "title": "kernel time step"})
-    # (c) kernel (inverse-Laplace) accuracy: only the half-plane kernel has one
+        sweep("kernel time step", "kernel_dt (1/ω0)", f"kernel_dt (rtol {tight[0]:g})", plan.kernel_dts,
+              lambda v: {"boundary": {"kernel_dt": v}}, "kdt", defaults["kernel_dt"])
+    if plan.stabilizations:
+        sweep("boundary drift feedback", "stabilization α (ω0)", f"stabilization α (rtol {tight[0]:g})",
+              plan.stabilizations, lambda v: {"boundary": {"stabilization": v}}, "stab", defaults["stabilization"],
+              plotted=lambda v: v > 0)
     if far_field == "half-plane" and plan.kernel_tolerances:
-        vals, errs, walls = [], [], []
-        for tol in plan.kernel_tolerances:
-            o = _minimal(_deep(lin_base, bnd, {"boundary": {"kernel_tolerance": tol},
-                                               "solver": {"rtol": tight[0], "atol": tight[1]}}), lin_data)
-            res = runner.run(_spec(f"conv-ktol{tol:g}", src, o, f"convergence: kernel_tolerance {tol:g}"))
-            e = err(res)
-            vals.append(tol)
-            errs.append(e)
-            walls.append(res.wall)
-            rows.append((f"kernel_tolerance (rtol {tight[0]:g})", f"{tol:g}", e, res.wall,
-                         int(res.ds.attrs.get("solver_steps", 0)), res))
-        sweeps.append({"name": "kernel_tolerance", "values": vals, "errors": errs, "wall": walls,
-                       "default": defaults["kernel_tolerance"], "title": "kernel inverse-Laplace accuracy"})
+        sweep("kernel inverse-Laplace accuracy", "kernel_tolerance", f"kernel_tolerance (rtol {tight[0]:g})",
+              plan.kernel_tolerances, lambda v: {"boundary": {"kernel_tolerance": v}}, "ktol",
+              defaults["kernel_tolerance"])
     elif far_field != "half-plane":
         rep.missing.append("The convergence study has no kernel inverse-Laplace accuracy sweep "
                            "(boundary.kernel_tolerance): the finite far field's kernel is exact.")
@@ -1328,7 +1320,7 @@ def _convergence(plan, runner, rep, lin_data, lin_base, far_field, defaults, r_b
                      f"; own estimate {_fmt(est)} | — | — | — |")
     lines += ["", fig]
     rec = []
-    for sw, key in zip(sweeps, ("rtol", "kernel_dt", "kernel_tolerance")):
+    for sw in sweeps:
         if sw["title"] == "solver tolerances":
             v = _recommend(sw["values"], sw["errors"], margin, loosest="max")
             rec.append(f"solver rtol = {v:g} (atol = {v * 1e-4:g})" if v else
@@ -1339,11 +1331,15 @@ def _convergence(plan, runner, rep, lin_data, lin_base, far_field, defaults, r_b
         elif sw["title"] == "kernel inverse-Laplace accuracy":
             v = _recommend(sw["values"], sw["errors"], margin, loosest="max")
             rec.append(f"kernel_tolerance = {v:g}" if v else f"kernel_tolerance: no value reached {margin:g}")
+        elif sw["title"] == "boundary drift feedback" and sw["values"]:
+            k = int(np.argmin(sw["errors"]))
+            rec.append(f"stabilization: smallest error at α = {sw['values'][k]:g} ({_fmt(sw['errors'][k])}); "
+                       "α = 0 (no feedback) drifts, see the table")
     d = defaults
     lines += ["", f"**Recommendation** (loosest setting whose error, and that of every tighter one, is ≤ {margin:g}, "
                   f"a factor 10 under the 1e-4 target): " + "; ".join(rec) + ". Current defaults: rtol = "
                   f"{d['rtol']:g}, atol = {d['atol']:g}, kernel_dt = {d['kernel_dt']:g}, kernel_tolerance = "
-                  f"{d['kernel_tolerance']:g}."
+                  f"{d['kernel_tolerance']:g}, stabilization = {d['stabilization']:g}."
               + (" These numbers come from the reduced quick case; the full report measures them on the shipped "
                  "linear case." if plan.mode == "quick" else "")]
     return "\n".join(lines)

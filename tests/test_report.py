@@ -209,7 +209,7 @@ def _tiny_plan() -> R.Plan:
     return R.Plan(mode="test", t_end=2.0, N_small=2, N_large=3, fixed_N=6, fixed_N_nonlinear=6,
                   receivers=((0, 0), (1, 1)), n_omega=3, omega=(0.3, 2.0), far_field="finite",
                   nonlinear_overrides={"lattice": {"match_N": 2}, "nonlinearity": {"weak_clusters": []}},
-                  tolerances=((1e-7, 1e-11),), kernel_dts=(0.05,), ilt_tolerances=())
+                  tolerances=((1e-7, 1e-11),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=())
 
 
 def _stub_figures(monkeypatch, dpi=None):
@@ -248,10 +248,12 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     readme = R.validate(out=out, plan=_tiny_plan(), progress=False)
     text = readme.read_text()
     first = len(counted)
-    # linear bem + fixed, 4 nonlinear bem, 2 nonlinear fixed, and the convergence reference (a tight fixed
-    # lattice: with the finite far field it is the same system); the convergence points at the default
-    # settings are the linear bem run itself and are not run again.
-    assert first == 9, counted
+    # linear bem + fixed, 4 nonlinear bem, 2 nonlinear fixed, the convergence reference (a tight fixed
+    # lattice: with the finite far field it is the same system) and the run without drift feedback
+    # (stabilization 0); the convergence points at the default settings are the linear bem run itself
+    # and are not run again.
+    assert first == 10, counted
+    assert "stabilization α" in text
     for name in ("fig07-laplace-origin.png", "fig08-laplace-receiver.png", "fig09-time-linear.png",
                  "fig11-nonlinear-0-0.png", "fig12-nonlinear-1-1.png", "fig13-deformed-1MN.png",
                  "fig13-deformed-2MN.png", "fig14-energy.png", "fig-convergence.png"):
