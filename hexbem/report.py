@@ -968,12 +968,16 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
         t_end = plan.t_end
         lin_base = _size_overrides(plan, lin_data, plan.N_small, t_end)
         bem_lin = _minimal(_deep(lin_base, _boundary_overrides(far_field, plan.fixed_N)), lin_data)
-        fixed_lin = _minimal(_deep(lin_base, {"boundary": {"kind": "fixed", "fixed_N": plan.fixed_N}}), lin_data)
+        same_system = far_field == "finite"
+        t_refl = {r: reflection_time(lin_case.load.particle, r, plan.fixed_N, 0.0, REFLECTION_SPEED) for r in lrec}
+        # Against the half-plane the big lattice is only compared up to its first reflection; a few time units
+        # past it show the reflection's arrival in Fig. 9 without paying for the rest of the window.
+        t_fixed = t_end if same_system else min(t_end, math.ceil(max(t_refl.values())) + 5.0)
+        fixed_lin = _minimal(_deep(_size_overrides(plan, lin_data, plan.N_small, t_fixed),
+                                   {"boundary": {"kind": "fixed", "fixed_N": plan.fixed_N}}), lin_data)
         r_bem = runner.run(_spec("linear-bem", plan.linear_case, bem_lin, "linear BKV lattice with the boundary"))
         r_fix = runner.run(_spec(f"linear-fixed{plan.fixed_N}", plan.linear_case, fixed_lin,
                                  f"big fixed lattice N = {plan.fixed_N}"))
-        same_system = far_field == "finite"
-        t_refl = {r: reflection_time(lin_case.load.particle, r, plan.fixed_N, 0.0, REFLECTION_SPEED) for r in lrec}
         ilt = None
         ilt_tol = min(plan.ilt_tolerances) if plan.ilt_tolerances else 1e-10
         ibar = _bar(progress, desc="half-plane by inverse Laplace", unit="node", leave=False, position=1)
