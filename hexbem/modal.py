@@ -40,8 +40,14 @@ Why this quadrature (instead of a density on the real axis and a graded rule)
   until the signal reflected at the chain's end returns. Measured (N = 8, ζ = 0.2, against
   :func:`hexbem.kernel.compute_kernel`, max |Δβ̈| / max|β̈|): k = 25 blocks stays below 1e-8 up to
   t = 42.5, k = 35 up to 66, k = 45 up to 90, k = 55 beyond 100; before that the difference is the
-  direct kernel's own error (3e-11), after it the error jumps within ~20 time units to 1e-3. Hence
-  the rule k = ceil(t_window/2.3) + 10 (:func:`blocks_for_window`), checked a posteriori.
+  direct kernel's own error (3e-11), after it the error jumps within ~20 time units to 1e-3; to
+  t = 200, k = 85 gives 5e-7 and k = 97 1.1e-10. Hence the rule k = ceil(t_window/2.3) + 10
+  (:func:`blocks_for_window`), checked a posteriori. The recurrence uses local reorthogonalisation
+  only; measured: no loss of accuracy up to k = 130 (N = 8, to t = 100).
+* *Limits.* β_fit(0) is finite while the half-plane's static compliance is logarithmically infinite
+  (Flamant), and the fit's β(t) has no algebraic tail after the window: in s it is accurate only
+  away from s = 0 and from the spectral arc (:func:`check_points`; e.g. N = 8, t_window = 100:
+  1.4e-4 at s = 0.05, 2e-2 at s = 0.3i), in t only on (0, t_window].
 
 Error estimates
 ---------------
@@ -51,18 +57,32 @@ essentially *its* error and overestimates the error of the k-block fit (pessimis
 coarser-resolution estimate of :mod:`hexbem.kernel`). If it exceeds ``tol``, k grows by Δ.
 ``error_s`` is the same comparison of β(s) (relative to max |β_k(s)| per point) at
 :func:`check_points`, points off the spectrum in the right half-plane and near the spectral arc
-where a fit for the window can be accurate (close to s = 0 and to the arc it cannot: the true β(t)
-decays only algebraically after t_window, the fit's continuation differs by O(1) there). Neither uses the direct
-kernel; tests/test_modal.py and validation/bench_modal.py compare against it and against
+where a fit for the window can be accurate (close to s = 0 and to the arc it cannot, see Limits).
+Neither estimate uses the direct kernel; tests/test_modal.py and validation/bench_modal.py compare
+against it and against
 :func:`hexbem.boundary.compliance`.
 
-Costs (measured here, 2 cores shared, OPENBLAS_NUM_THREADS=1)
--------------------------------------------------------------
+Costs and figures (validation/bench_modal.py, this 2-core machine, load ≈ 2, OPENBLAS_NUM_THREADS=1)
+------------------------------------------------------------------------------------------------
 The expensive part is split from the cheap one and cached: :func:`lanczos_coefficients` (sparse
-products on the patch; independent of ζ, t_window and tol; cached per N in memory) and
+products on the patch; independent of ζ, t_window and tol; kept in memory per N) and
 :func:`gauss_quadrature` (dense ``eigh`` of T_k per mirror parity, O((k n/2)³)). The mirror symmetry
 x → −x of the far field splits Γ into a symmetric and an antisymmetric half of n/2 dofs each, which
-makes the eigenproblems 8× cheaper than one of size k n. See validation/bench_modal.py for wall times.
+makes the eigenproblems 8× cheaper than one of size k n. ζ = 0.2, tol = 1e-8, errors of β̈ against
+:func:`hexbem.kernel.compute_kernel` (max abs / max|β̈|), of β(s) against
+:func:`hexbem.boundary.compliance` at :func:`check_points`:
+
+====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
+N     t_window  blocks  P      error_t    β̈ to t_w   β(s)        wall     (Lanczos / eigh / estimate)
+====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
+8     100       54      2700   1.8e-9     1.4e-11     3.4e-14     6.7 s    1.5 / 2.6 / 1.1 s
+8     200       97      4850   2.6e-11    1.1e-10     4.3e-13     28 s     7.8 / 14 / 3.6 s
+12    100       54      3996   1.6e-9     3.8e-11     3.4e-14     17 s     2.8 / 7.9 / 2.3 s
+12    200       97      7178   2.2e-11    7.9e-11     3.6e-13     88 s     18 / 55 / 8 s
+====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
+
+The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9 and 1.4e-9). A fit
+for t_window = 100 used to t = 200 is off by 9e-4: the window is a hard limit, not a soft one.
 
 Units: everything is dimensionless (CONVENTIONS §1). Paper: Eqs. (7)–(8) define β, Eqs. (44)–(46) the
 boundary equation that :class:`~hexbem.convolution.ModalConvolution` evaluates with (1).
@@ -85,6 +105,7 @@ from pathlib import Path
 from typing import Callable, Mapping
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 
 from . import __version__
@@ -103,6 +124,8 @@ __all__ = [
 MODAL_CODE_VERSION = "modal-1 (block Lanczos Gauss quadrature, parity split, k vs k-4 estimate)"
 #: Blocks between the fit and the coarser quadrature it is judged against.
 BLOCK_DELTA = 4
+
+
 def check_points(zeta: float, t_window: float) -> np.ndarray:
     """Points s off the spectrum where a fit for the window (0, t_window] can be accurate in s.
 
@@ -326,7 +349,7 @@ def _parity_quadrature(c: LanczosCoefficients, k: int):
     """(poles, U): Ritz values of T_k and the first block rows of its eigenvectors (b, k b)."""
     if k > c.blocks:
         raise ValueError(f"{k} blocks requested, {c.blocks} computed")
-    theta, Y = np.linalg.eigh(_block_jacobi(c, k))
+    theta, Y = sla.eigh(_block_jacobi(c, k), driver="evd", overwrite_a=True, check_finite=False)
     return theta, np.ascontiguousarray(Y[: c.diag.shape[1]])
 
 
@@ -513,7 +536,8 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     Block Gauss quadrature of the Stieltjes measure of β0 (module docstring): k blocks, starting
     from :func:`blocks_for_window` (or ``blocks``), grown by :data:`BLOCK_DELTA` while the estimate
     ``error_t`` (β̈ of k against k − Δ blocks on the grid ``dt_check``) exceeds ``tol``, at most
-    ``max_growth`` times (then the result has ``reached`` False; this function does not refuse,
+    ``max_growth`` times (with ``blocks`` given: exactly that many, no growth). If the estimate still
+    exceeds ``tol`` the result has ``reached`` False (this function does not refuse,
     :func:`modal_fit_for_case` does). ``progress(done, total)`` is called per Lanczos block
     (total = 2·blocks; not called when the recurrence is already in memory).
 
