@@ -30,16 +30,18 @@ piece [t_a, t_b] of length h, with lags σ_a = t − t_a, σ_b = t − t_b,
 which is exact in the kernel and second order in h. The piece from the last accepted step to the
 trial time t carries the unknown g(t); it stays implicit in the residual.
 
-Cost: O(K n²) per new trial time for K accepted steps and n = 2(3N+1) interface dofs; memory
-O(K n) for the history plus the sampled kernel. This grows with the history, which is what the
-recursive representation removes.
+Cost per new trial time: O(K n) for the spreading of K accepted steps plus O(G n²) for the mat-vecs
+over the G nodes of the graded kernel grid (n = 2(3N+1) interface dofs; G grows slowly with t);
+memory O(K n) for the history plus the sampled kernel and its graded tables. Both grow with the
+history, which is what the recursive representation (:class:`ModalConvolution`) removes.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+import scipy.sparse as sp
 
 
 @dataclass(frozen=True, eq=False)
@@ -129,12 +131,15 @@ class HistoryConvolution:
         H_known = Σ_{j<m} β(t − t_j) Δs_j − β(h) (g_m / h + s_m),   Q = β(h)/h − M_F⁻¹ = O(h).
 
     Only β is needed at the lags. Its cubic Hermite interpolation from the kernel grid is linear in
-    the grid values, so the sum is evaluated by spreading the weighted Δs_j onto the grid (O(K n))
-    and two matrix–vector products with the grid tables (O((t/dt) n²)) — no n×n matrix is formed per
-    history point. Call :meth:`accept` with every accepted (t_k, g_k), starting from (0, 0).
+    the grid values, so the sum is evaluated by spreading the weighted Δs_j onto the grid (one sparse
+    (nodes × K) by (K × n) product) and two matrix–vector products with the grid tables — no n×n matrix
+    is formed per history point. The grid is *graded* (:func:`_graded_levels`): spacing dt·2^ℓ wherever
+    the kernel is smooth enough for the Hermite error to stay ≤ ``grading_tolerance`` · max|β| (measured
+    on the fine grid), which cuts the nodes of a t = 100 history from 2001 to about 700–1200. Call
+    :meth:`accept` with every accepted (t_k, g_k), starting from (0, 0).
     """
 
-    def __init__(self, kernel: SampledKernel, stabilization: float = 0.0):
+    def __init__(self, kernel: SampledKernel, stabilization: float = 0.0, grading_tolerance: float = 1e-9):
         self.kernel = kernel
         self.stabilization = alpha = _check_stabilization(stabilization)
         n = kernel.n
@@ -144,7 +149,6 @@ class HistoryConvolution:
         self._s = np.zeros((64, n))             # slope of g on the piece ending at each accepted time
         self._k = 0
         self._cache = (None, None, None)
-        n, J = kernel.n, len(kernel.beta)
         # The stabilised combination C = β + 2αB₁ + α²B₂ (B₁, B₂ the first and second antiderivatives of
         # β) and its derivative C' = β̇ + 2αβ + α²B₁ take the place of β and β̇: one spreading serves all
         # three levels of the boundary equation.
@@ -153,10 +157,8 @@ class HistoryConvolution:
             B1, B2 = kernel.antiderivatives()
             value = value + 2 * alpha * B1 + alpha**2 * B2
             slope = slope + 2 * alpha * kernel.beta + alpha**2 * B1
-        # (n, J·n) layouts so that Σ_i C_i x_i is one matrix-vector product.
-        self._B = np.ascontiguousarray(value.transpose(1, 0, 2)).reshape(n, J * n)
-        self._D = np.ascontiguousarray(slope.transpose(1, 0, 2)).reshape(n, J * n) * kernel.dt
         self._inv_mf = kernel.beta_dot[0]
+        self.levels = _graded_levels(value, slope, kernel.dt, grading_tolerance, kernel.beta)
 
     @property
     def times(self) -> np.ndarray:
@@ -190,24 +192,16 @@ class HistoryConvolution:
         self._cache = (None, None, None)
 
     def _beta_sum(self, lags, x):
-        """Σ_j β(lags_j) x_j by Hermite spreading onto the grid (lags within the sampled range)."""
+        """Σ_j C(lags_j) x_j by Hermite spreading onto each level's grid (lags within the sampled range)."""
         k = self.kernel
-        n, J = k.n, len(k.beta)
         if lags.max() > k.t_max * (1 + 1e-12):
             raise ValueError(f"kernel lag {lags.max():.6g} outside the sampled range [0, {k.t_max:.6g}]")
-        xg = np.clip(lags / k.dt, 0.0, J - 1 - 1e-12)
-        i = np.floor(xg).astype(np.int64)
-        u = xg - i
-        w = np.stack([(1 + 2 * u) * (1 - u) ** 2, u * u * (3 - 2 * u)])        # value weights at i, i+1
-        v = np.stack([u * (1 - u) ** 2, u * u * (u - 1)])                      # derivative weights (× dt)
-        comp = np.arange(n)
-        # Both grid nodes of every lag in one pass: value weights build S, derivative weights T.
-        idx = (np.concatenate([i, i + 1])[:, None] * n + comp).ravel()
-        xx = np.concatenate([x, x])
-        S = np.bincount(idx, (np.concatenate([w[0], w[1]])[:, None] * xx).ravel(), minlength=J * n)
-        T = np.bincount(idx, (np.concatenate([v[0], v[1]])[:, None] * xx).ravel(), minlength=J * n)
-        top = (int(i.max()) + 2) * n
-        return self._B[:, :top] @ S[:top] + self._D[:, :top] @ T[:top]
+        out = np.zeros(k.n)
+        for level in self.levels:
+            sel = (lags >= level.start) & (lags < level.stop)
+            if sel.any():
+                out += level.spread(lags[sel], x[sel])
+        return out
 
     def split(self, t: float):
         """(H_known, Q): H(t) = H_known + Q @ g(t) for a trial time t ≥ the last accepted time."""
@@ -239,13 +233,112 @@ class HistoryConvolution:
 
     def _matrix_at(self, lag: float) -> np.ndarray:
         """C(lag) = β + 2αB₁ + α²B₂ at one lag as an n×n matrix (β(lag) when α = 0)."""
-        k = self.kernel
-        n, dt = k.n, k.dt
-        j = min(int(np.floor(lag / dt)), len(k.beta) - 2)
+        level = next(lv for lv in self.levels if lag < lv.stop)
+        return level.matrix_at(lag)
+
+
+@dataclass(frozen=True, eq=False)
+class _Level:
+    """One level of the graded kernel grid: nodes start + k·spacing, k = 0..K, for lags in [start, stop).
+
+    ``value`` and ``slope`` are (n, (K+1)·n) layouts (slope pre-multiplied by the spacing), so that
+    Σ_k C_k x_k is one matrix–vector product.
+    """
+
+    start: float
+    stop: float
+    spacing: float
+    value: np.ndarray
+    slope: np.ndarray
+
+    @property
+    def nodes(self) -> int:
+        return self.value.shape[1] // self.value.shape[0]
+
+    def spread(self, lags, x):
+        xg = np.clip((lags - self.start) / self.spacing, 0.0, self.nodes - 1 - 1e-12)
+        i = np.floor(xg).astype(np.int64)
+        u = xg - i
+        top = int(i.max()) + 2
+        # Node weights of every lag (value weights for S, slope weights for T) as one sparse (2·top × K)
+        # matrix, so that the spreading is a sparse–dense product over K lags rather than K·n scatters.
+        K = len(lags)
+        rows = np.concatenate([i, i + 1, top + i, top + i + 1])
+        cols = np.tile(np.arange(K), 4)
+        w = np.concatenate([(1 + 2 * u) * (1 - u) ** 2, u * u * (3 - 2 * u), u * (1 - u) ** 2, u * u * (u - 1)])
+        ST = sp.csr_matrix((w, (rows, cols)), shape=(2 * top, K)) @ x
+        n = x.shape[1]
+        return self.value[:, : top * n] @ ST[:top].ravel() + self.slope[:, : top * n] @ ST[top:].ravel()
+
+    def matrix_at(self, lag):
+        n = self.value.shape[0]
+        j = min(int(np.floor((lag - self.start) / self.spacing)), self.nodes - 2)
         pair = slice(j * n, (j + 2) * n)
-        value = self._B[:, pair].reshape(n, 2, n).transpose(1, 0, 2)
-        slope = self._D[:, pair].reshape(n, 2, n).transpose(1, 0, 2) / dt
-        return _hermite(value, slope, dt, np.array([lag - j * dt]))[0]
+        value = self.value[:, pair].reshape(n, 2, n).transpose(1, 0, 2)
+        slope = self.slope[:, pair].reshape(n, 2, n).transpose(1, 0, 2) / self.spacing
+        return _hermite(value, slope, self.spacing, np.array([lag - self.start - j * self.spacing]))[0]
+
+
+def _layout(a):
+    """(K, n, n) → (n, K·n) so that Σ_k a_k x_k is one matrix–vector product."""
+    K, n, _ = a.shape
+    return np.ascontiguousarray(a.transpose(1, 0, 2)).reshape(n, K * n)
+
+
+def _graded_levels(value, slope, dt, tol, beta_scale, max_level=8):
+    """Split the lag axis into levels of spacing dt·2^ℓ on which cubic Hermite interpolation of C stays
+    within ``tol`` · max|β| (measured at every fine grid point, not estimated). The scale is β's, not
+    C's: the α² B₂ part of C grows with the lag, but its errors are errors in u_Γ and must stay small absolutely.
+
+    The kernel's fine structure is at short lags (the far field's high frequencies are damped by
+    ζω²t), so coarse spacings serve the long history: the cost of a history sum falls from O(t/dt)
+    grid nodes to a few hundred, while the interpolation error stays at or below the fine grid's own.
+    Level ℓ has its nodes at multiples of 2^ℓ fine steps; the lags beyond the last level's last node
+    (up to the end of the kernel) are served by a fine tail level.
+    """
+    J = len(value)
+    scale = float(np.abs(beta_scale).max()) or 1.0
+    lag = np.arange(J) * dt
+    starts = [0]                                    # fine-grid index where each level begins
+    for level in range(1, max_level + 1):
+        step = 2**level
+        coarse = np.arange(0, J, step)
+        if len(coarse) < 4:
+            break
+        j = np.minimum(np.arange(J) // step, len(coarse) - 2)
+        h = step * dt
+        err = np.zeros(J)
+        for c0 in range(0, coarse[-1], 256):        # in chunks: J·n² at N = 24 would not fit at once
+            sl = slice(c0, min(coarse[-1], c0 + 256))
+            a, b = coarse[j[sl]], coarse[j[sl] + 1]
+            u = ((lag[sl] - a * dt) / h)[:, None, None]
+            interp = ((1 + 2 * u) * (1 - u) ** 2 * value[a] + u * (1 - u) ** 2 * h * slope[a]
+                      + u * u * (3 - 2 * u) * value[b] + u * u * (u - 1) * h * slope[b])
+            err[sl] = np.abs(interp - value[sl]).max(axis=(1, 2))
+        bad = np.flatnonzero(err > tol * scale)
+        begin = max(int(np.ceil((bad[-1] + 1 if len(bad) else 0) / step)) * step, starts[-1])
+        if begin + 2 * step > coarse[-1]:
+            break                                   # this spacing would serve (almost) nothing
+        starts.append(begin)
+    levels = []
+    for level, begin in enumerate(starts):
+        step = 2**level
+        end = starts[level + 1] if level + 1 < len(starts) else (J - 1) // step * step
+        if end > begin:
+            idx = np.arange(begin, end + 1, step)
+            levels.append(_level(value, slope, idx, dt, step, begin, end))
+    last = levels[-1]
+    tail = int(round(last.start / dt)) + (last.nodes - 1) * int(round(last.spacing / dt))
+    if tail < J - 1:
+        levels.append(_level(value, slope, np.arange(tail, J), dt, 1, tail, J - 1))
+    levels[-1] = replace(levels[-1], stop=np.inf)
+    return levels
+
+
+def _level(value, slope, idx, dt, step, begin, end):
+    h = step * dt
+    return _Level(start=begin * dt, stop=end * dt, spacing=h, value=_layout(value[idx]),
+                  slope=_layout(slope[idx]) * h)
 
 
 def _phi1(x):

@@ -116,6 +116,26 @@ def test_kernel_antiderivatives_against_closed_form():
     assert np.abs(B2 - ref2).max() < 1e-7 * np.abs(ref2).max()
 
 
+@pytest.mark.parametrize("alpha", [0.0, 1.0])
+def test_graded_kernel_grid_against_the_fine_grid(halfplane_N2_kernel, alpha):
+    # The graded grid (spacing dt·2^ℓ where the kernel is smooth enough) against the single fine grid
+    # (grading_tolerance = 0): levels are chosen so that C's Hermite interpolation errs ≤ tol·max|β| at
+    # every fine grid point, so a history sum over unit weights errs by at most about that (× the number
+    # of lags for adversarial signs; random weights give far less).
+    k = halfplane_N2_kernel
+    graded = HistoryConvolution(k, stabilization=alpha, grading_tolerance=1e-9)
+    fine = HistoryConvolution(k, stabilization=alpha, grading_tolerance=0.0)
+    assert len(fine.levels) == 1 and len(graded.levels) > 2
+    assert sum(lv.nodes for lv in graded.levels) < 0.6 * fine.levels[0].nodes
+    rng = np.random.default_rng(5)
+    lags = np.concatenate([[0.0, k.t_max], rng.uniform(0, k.t_max, 2000)])
+    x = rng.standard_normal((len(lags), k.n))
+    a, b = graded._beta_sum(lags, x), fine._beta_sum(lags, x)
+    assert np.abs(a - b).max() < 1e-9 * np.abs(k.beta).max() * np.sqrt(len(lags)) * 5
+    for h in (1e-3, 0.05, 0.7):
+        np.testing.assert_allclose(graded._matrix_at(h), fine._matrix_at(h), rtol=0, atol=1e-15)
+
+
 @pytest.fixture(scope="module")
 def halfplane_N2_kernel():
     from hexbem.kernel import compute_kernel
