@@ -447,6 +447,21 @@ class ModalConvolution:
             y_known = np.real(np.sum(self.kappa * self._xi, axis=0))
             coef = np.zeros_like(self.lam)
         known = -self.V @ y_known
-        Q = self.correction - (self.V * coef) @ self.V.T
+        Q = _LowRankUpdate(self.correction, self.V, coef)
         self._cache = (t, known, Q)
         return known, Q
+
+
+@dataclass(frozen=True, eq=False)
+class _LowRankUpdate:
+    """The linear map Q = A − V diag(c) Vᵀ, applied as ``Q @ g`` in O(n P) without forming it (P ≫ n)."""
+
+    A: np.ndarray
+    V: np.ndarray
+    c: np.ndarray
+
+    def __matmul__(self, g):
+        return self.A @ g - self.V @ (self.c * (self.V.T @ g))
+
+    def toarray(self) -> np.ndarray:
+        return self.A - (self.V * self.c) @ self.V.T
