@@ -341,20 +341,22 @@ def _level(value, slope, idx, dt, step, begin, end):
                   slope=_layout(slope[idx]) * h)
 
 
-def _phi1(x):
-    """φ1(x) = (eˣ − 1)/x, stable near 0 (complex x)."""
-    small = np.abs(x) < 1e-3
-    xs = np.where(small, 1.0, x)
-    series = 1 + x / 2 + x * x / 6 + x**3 / 24
-    return np.where(small, series, np.expm1(xs) / xs)
+def _phi12(x):
+    """(e^x, φ1(x), φ2(x)) with φ1 = (eˣ − 1)/x and φ2 = (eˣ − 1 − x)/x², stable near 0 (complex x).
 
-
-def _phi2(x):
-    """φ2(x) = (eˣ − 1 − x)/x², stable near 0 (complex x)."""
+    The closed forms (from expm1) lose about 1e-16/|x| to cancellation; for |x| < 1e-2 (a few entries:
+    the slowest modes over short steps) the Taylor series to x⁵ is used instead, truncated below 1e-16.
+    """
+    em1 = np.expm1(x)
     small = np.abs(x) < 1e-2
     xs = np.where(small, 1.0, x)
-    series = 0.5 + x / 6 + x * x / 24 + x**3 / 120 + x**4 / 720
-    return np.where(small, series, (np.expm1(xs) - xs) / (xs * xs))
+    p1 = em1 / xs
+    p2 = (em1 - xs) / (xs * xs)
+    if small.any():
+        z = x[small]
+        p1[small] = 1 + z * (1 / 2 + z * (1 / 6 + z * (1 / 24 + z * (1 / 120 + z / 720))))
+        p2[small] = 1 / 2 + z * (1 / 6 + z * (1 / 24 + z * (1 / 120 + z * (1 / 720 + z / 5040))))
+    return em1 + 1, p1, p2
 
 
 class ModalConvolution:
@@ -388,6 +390,7 @@ class ModalConvolution:
             raise ValueError("a critically damped modal component (repeated root) is not supported")
         self.c = np.stack([1 / gap, -1 / gap])
         self._kappa_H = 2 * zeta * lam * self.r + lam                          # 2ζλ r_j + λ, (2, P)
+        self._last_step = (None, None)
         self.stabilization = stabilization
         self.correction = V @ V.T - np.asarray(far_mass_inverse)            # S − M_F⁻¹
         self.n = V.shape[0]
@@ -412,10 +415,12 @@ class ModalConvolution:
         self._cache = (None, None, None)
 
     def _step(self, h):
-        e = np.exp(self.r * h)
-        x = self.r * h
-        p1, p2 = _phi1(x), _phi2(x)
-        return e, self.c * h * (p1 - p2), self.c * h * p2                   # ξ ← e ξ + A f0 + B f1
+        # A trial time is usually accepted as it was tried: keep the last step's factors.
+        if self._last_step[0] != h:
+            e, p1, p2 = _phi12(self.r * h)
+            ch = self.c * h
+            self._last_step = (h, (e, ch * (p1 - p2), ch * p2))                # ξ ← e ξ + A f0 + B f1
+        return self._last_step[1]
 
     def accept(self, t: float, g) -> None:
         """Advance every oscillator exactly to the accepted time t with g linear since the last one."""

@@ -71,7 +71,7 @@ class LatticeDAE:
     pulse: object
     hysteresis: float = rh.DEFAULT_HYSTERESIS
     boundary: object = None
-    _pattern: dict = field(default_factory=dict, repr=False)
+    _cache: dict = field(default_factory=dict, repr=False)   # sparsity pattern, last kinematics
 
     # ----------------------------------------------------------------- layout
     @property
@@ -112,7 +112,21 @@ class LatticeDAE:
 
     # ----------------------------------------------------------------- kinematics
     def kinematics(self, u, v):
-        """Per element: unit direction n (E, 2), length d, elongation e, rate ė, and Δv (all particles' u, v)."""
+        """Per element: unit direction n (E, 2), length d, elongation e, rate ė, and Δv (all particles' u, v).
+
+        The residual, the powers, the interface force and the events all ask for the same (u, v) within one
+        IDA call, so the last result is kept (read-only) and returned while the inputs are unchanged.
+        """
+        last = self._cache.get("kinematics")
+        if last is not None and np.array_equal(last[0], u) and np.array_equal(last[1], v):
+            return last[2]
+        out = self._kinematics(u, v)
+        for a in out:
+            a.setflags(write=False)
+        self._cache["kinematics"] = (u.copy(), v.copy(), out)
+        return out
+
+    def _kinematics(self, u, v):
         i, j = self.bonds[:, 0], self.bonds[:, 1]
         X = self.position
         rest = X[j] - X[i]
@@ -317,7 +331,7 @@ class LatticeDAE:
 
     def sparsity(self) -> sp.csc_matrix:
         """The state-independent sparsity pattern (ones), and a cached map from COO entries to CSC slots."""
-        if "pattern" not in self._pattern:
+        if "pattern" not in self._cache:
             y = np.zeros(self.size)
             state = np.zeros(int(self.nonlinear.sum()), dtype=np.int8)
             r, c, _ = self._entries(0.0, y, y, 1.0, state, np.zeros(len(state)))
@@ -328,14 +342,14 @@ class LatticeDAE:
             lookup = sp.coo_matrix((np.arange(1, pat.nnz + 1, dtype=float),
                                     (*_csc_coords(pat),)), shape=pat.shape).tocsc()
             slot = np.asarray(lookup[r, c]).ravel().astype(np.int64) - 1
-            self._pattern.update(pattern=pat, slot=slot, n_entries=len(r))
-        return self._pattern["pattern"]
+            self._cache.update(pattern=pat, slot=slot, n_entries=len(r))
+        return self._cache["pattern"]
 
     def jacobian_values(self, t, y, yp, cj, state, sigma, out):
         """Fill ``out`` (the CSC data of :meth:`sparsity`) with the Jacobian at (t, y, ẏ)."""
         self.sparsity()
         _, _, v = self._entries(t, y, yp, cj, state, sigma)
-        out[:] = np.bincount(self._pattern["slot"], v, minlength=len(out))
+        out[:] = np.bincount(self._cache["slot"], v, minlength=len(out))
 
     # ----------------------------------------------------------------- energy
     def _element_rates(self, y, yp):

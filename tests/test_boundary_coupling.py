@@ -237,3 +237,23 @@ def test_modal_convolution_matches_history_convolution(alpha):
         return known + Q @ g(t)
 
     assert np.abs(H(modal) - H(direct)).max() < 1e-8 * np.abs(H(direct)).max()
+
+
+def test_phi_functions_against_mpmath():
+    # φ1, φ2 of the exact oscillator update, over |x| from 1e-8 to 10 in every direction of the complex
+    # plane, against 40-digit mpmath. The closed forms lose ~1e-16/|x| to cancellation just above the
+    # series threshold |x| = 1e-2, hence 1e-13.
+    import mpmath as mp
+
+    from hexbem.convolution import _phi12
+
+    rng = np.random.default_rng(0)
+    x = 10 ** rng.uniform(-8, 1, 300) * np.exp(1j * rng.uniform(0, 2 * np.pi, 300))
+    e, p1, p2 = _phi12(x)
+    with mp.workdps(40):
+        for xi, a, b in zip(x, p1, p2):
+            z = mp.mpc(xi.real, xi.imag)
+            assert abs(complex((mp.exp(z) - 1) / z) - a) <= 1e-13 * abs(a)
+            assert abs(complex((mp.exp(z) - 1 - z) / z**2) - b) <= 1e-13 * abs(b)
+    # e = expm1(x) + 1 carries an absolute rounding of ~1e-16, which is all the update ξ ← e ξ sees.
+    np.testing.assert_allclose(e, np.exp(x), rtol=4e-15, atol=3e-16)
