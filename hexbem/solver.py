@@ -24,6 +24,12 @@ import scipy.sparse as sp
 
 from . import rheology as rh
 
+#: IDA's first step after a state switch, as a fraction of the last full step before it. IDA's own
+#: estimate starts far too small after a root and then needs ~25 Jacobians per event to grow the step
+#: back; a quarter of the last step (error-tested like any other) halved the Jacobians and cut the
+#: steps by a fifth on nonlinear-N8-2MN to t = 20 (70 events), with the same events.
+FIRST_STEP_FRACTION = 0.25
+
 #: Order of the quadrature variables appended to the state.
 QUADRATURES = ("work_input", "dissipated_viscous", "dissipated_bingham", "dissipated_friction", "radiated")
 
@@ -108,7 +114,7 @@ def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(),
     eventsfn.direction = rh.event_directions(B) if B else np.array([0])
     eventsfn.terminal = [False] * n_events
 
-    def new_solver():
+    def new_solver(first_step=0.0):
         # A fresh IDA object after every root: scikit-sundae keeps a copy of y and ẏ for every root on
         # the object and copies that whole log into every step's result, which made long runs with many
         # events slow and memory-hungry (measured: 85 kB per step at 5000 equations and 20 events).
@@ -116,9 +122,11 @@ def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(),
             # scikit-sundae warns that its own sparse finite-difference Jacobian is unused: we give jacfn.
             warnings.filterwarnings("ignore", message="Custom sparse Jacobian approximation")
             return IDA(resfn, jacfn=jacfn, eventsfn=eventsfn, num_events=n_events, rtol=rtol, atol=atol,
-                       linsolver="sparse", sparsity=pattern, max_num_steps=100000, max_step=0.0)
+                       linsolver="sparse", sparsity=pattern, max_num_steps=100000, max_step=0.0,
+                       first_step=first_step)
 
     solver = new_solver()
+    h_last = 0.0
 
     def consistent(t, y):
         yp = np.zeros_like(y)
@@ -151,7 +159,10 @@ def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(),
             out = solver.step(tstop, method="onestep", tstop=tstop)
             if out.status < 0:
                 raise SimulationError(f"IDA failed at t = {float(np.atleast_1d(out.t)[0]):.6g}: {out.message}")
-            t = float(np.atleast_1d(out.t)[0])
+            t_new = float(np.atleast_1d(out.t)[0])
+            if out.status != 2 and t_new > t:
+                h_last = t_new - t          # the last full step (a root cuts its step short)
+            t = t_new
             y = np.array(np.atleast_2d(out.y)[0])
             yp_out = np.array(np.atleast_2d(out.yp)[0])
             counters["steps"] += 1
@@ -179,7 +190,7 @@ def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(),
                                           f"{sorted(set(hist.event_element[-storm_limit:]))[:8]})")
                 yp_new = consistent(t, y)
                 accept(t, y, yp_new)
-                solver = new_solver()
+                solver = new_solver(FIRST_STEP_FRACTION * h_last)
                 solver.init_step(t, y, yp_new)
                 hist.lock_dissipated_at.append((t, hist.lock_dissipated))
                 if abs(t - target) > 1e-12 * max(1.0, target):
