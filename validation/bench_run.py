@@ -1,14 +1,20 @@
-"""Benchmark of time-domain runs: wall time, steps, events and peak memory per configuration.
+"""Benchmark of time-domain runs: wall time, cost per simulated time, events and peak memory.
 
 Usage::
 
     python validation/bench_run.py [--quick] [--t-end T] [--far-field half-plane|finite]
-                                   [--kernels direct recursive] [--cases ...] [--no-big]
+                                   [--kernels direct recursive] [--cases ...] [--big]
 
-For each case it runs the ``bem`` boundary, the same near field with Γ held fixed (``fixed_N = N``:
-the boundary overhead is the ratio of the two wall times) and, unless ``--no-big``, a big fixed
-lattice (``fixed_N = 45``). Each configuration runs in its own subprocess so that its peak resident
-memory is its own. The table lists the machine and the command.
+For each case it runs the ``bem`` boundary with each far-field representation (``direct``: the
+sampled kernel and the history convolution; ``recursive``: the modal far field), and the same near
+field with Γ held fixed (``fixed_N = N``): the boundary overhead is the ratio of the two wall times.
+``--big`` adds a big fixed lattice (``fixed_N = 45``). Each configuration runs once to t_end in its
+own subprocess, so that its peak resident memory is its own; the wall time to t = 50, 100 and 200 and
+the cost per simulated time unit between them (flat = a cost per step independent of the history)
+come from that one run. ``setup`` is the far field's kernel or modal fit (computed once per case and
+then reused from ``CASE/kernels/``); the run's wall time includes it only when it had to be computed.
+The direct kernel of N = 24 to t = 200 would take 2 GB on its own and is skipped unless named with
+``--kernels direct --cases nonlinear-N24-2MN``. The table lists the machine, its load and the command.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import platform
 import subprocess
 import sys
@@ -29,25 +36,41 @@ import json, os, resource, sys, time
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from hexbem.case import load_case
-from hexbem.simulation import simulate
+from hexbem.simulation import far_field_kernel, simulate
 case = load_case(sys.argv[1])
+t_end = float(sys.argv[2])
 t0 = time.perf_counter()
-ds, hist = simulate(case, t_end=float(sys.argv[2]))
+if case.boundary.kind == "bem":
+    far_field_kernel(case, t_end)        # computed and stored, or loaded: the one-off setup
+setup = time.perf_counter() - t0
+marks = {}
+def progress(t, n_events):
+    for m in (50.0, 100.0, 200.0):
+        if t >= m - 1e-9 and m not in marks:
+            marks[m] = time.perf_counter() - t0
+t0 = time.perf_counter()
+ds, hist = simulate(case, t_end=t_end, progress=progress)
 wall = time.perf_counter() - t0
-print(json.dumps({"wall": wall, "complete": hist.complete, "events": hist.stats["events"],
-                  "residuals": hist.stats["residual_evaluations"], "jacobians": hist.stats["jacobian_evaluations"],
+print(json.dumps({"wall": wall, "setup": setup, "marks": marks, "complete": hist.complete,
+                  "events": hist.stats["events"], "steps": hist.stats["steps"],
+                  "jacobians": hist.stats["jacobian_evaluations"],
                   "balance": ds.attrs["energy_balance_residual"], "particles": int(ds.sizes["particle"]),
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
 def run_one(case_name: str, boundary: str, t_end: float) -> dict:
-    text = (ROOT / "cases" / case_name / "case.toml").read_text()
-    text = text.replace('kind = "bem"', boundary)
+    src = ROOT / "cases" / case_name
+    text = (src / "case.toml").read_text()
+    text = re.sub(r'(?m)^kind = "bem".*$', boundary, text)
+    text = re.sub(r'(?m)^kernel = "(direct|recursive)".*$', "", text)
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp) / case_name
         d.mkdir()
         (d / "case.toml").write_text(text)
+        # The case's stored kernels and modal fits are reused (they are keyed by their own hashes).
+        if (src / "kernels").is_dir():
+            (d / "kernels").symlink_to((src / "kernels").resolve(), target_is_directory=True)
         env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE", OPENBLAS_NUM_THREADS="1")
         out = subprocess.run([sys.executable, "-c", CHILD, str(d), str(t_end)], capture_output=True, text=True,
                              env=env, check=True)
@@ -57,40 +80,52 @@ def run_one(case_name: str, boundary: str, t_end: float) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="cases/nonlinear-N8-2MN only, to t = 20")
-    parser.add_argument("--t-end", type=float, default=None, help="simulated time (default 100, quick 20)")
+    parser.add_argument("--t-end", type=float, default=None, help="simulated time (default 200, quick 20)")
     parser.add_argument("--far-field", default="half-plane", choices=("half-plane", "finite"))
     parser.add_argument("--cases", nargs="+", default=None, help="case names under cases/")
-    parser.add_argument("--no-big", action="store_true", help="skip the big fixed lattice")
-    parser.add_argument("--kernels", nargs="+", default=["direct", "recursive"], choices=("direct", "recursive"),
-                        help="far-field representations to time (default both)")
+    parser.add_argument("--big", action="store_true", help="add the big fixed lattice (fixed_N = 45)")
+    parser.add_argument("--kernels", nargs="+", default=None, choices=("direct", "recursive"),
+                        help="far-field representations to time (default both; recursive only for N = 24)")
     args = parser.parse_args(argv)
-    t_end = args.t_end or (20.0 if args.quick else 100.0)
-    cases = args.cases or (["nonlinear-N8-2MN"] if args.quick else ["nonlinear-N8-2MN", "nonlinear-N12-2MN"])
+    t_end = args.t_end or (20.0 if args.quick else 200.0)
+    cases = args.cases or (["nonlinear-N8-2MN"] if args.quick else
+                           ["nonlinear-N8-2MN", "nonlinear-N12-2MN", "nonlinear-N24-2MN"])
+    for name in cases:
+        if not (ROOT / "cases" / name / "case.toml").is_file():
+            parser.error(f"--cases: no case file cases/{name}/case.toml")
     print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}")
+          f"Python {platform.python_version()}, load average at start {os.getloadavg()[0]:.1f}")
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     print()
-    print("| case | boundary | lattice N | t_end | wall (s) | wall / t | events | residuals | Jacobians | "
-          "energy residual | peak RSS (MB) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    marks = [m for m in (50.0, 100.0, 200.0) if m < t_end] + [t_end]
+    print("| case | boundary | t_end | setup (s) | " + " | ".join(f"wall to t = {m:g} (s)" for m in marks)
+          + " | wall per unit t: " + ", ".join(f"[{a:g}, {b:g}]" for a, b in zip([0.0] + marks[:-1], marks))
+          + " (s) | steps | events | Jacobians | energy residual | peak RSS (MB) |")
+    print("| --- " * (10 + len(marks)) + "|")
     for name in cases:
         N = int(name.split("-N")[1].split("-")[0])
         far = f'far_field = "{args.far_field}"' + (f"\nfar_field_N = {2 * N}" if args.far_field == "finite" else "")
-        variants = [(f"bem {args.far_field}, {k}", f'kind = "bem"\n{far}\nkernel = "{k}"', N) for k in args.kernels]
-        variants.append(("fixed at Γ", f'kind = "fixed"\nfixed_N = {N}', N))
-        if not args.no_big:
-            variants.append(("big fixed", 'kind = "fixed"\nfixed_N = 45', 45))
+        kernels = args.kernels or (["recursive"] if N >= 24 else ["direct", "recursive"])
+        variants = [(f"bem {args.far_field}, {k}", f'kind = "bem"\n{far}\nkernel = "{k}"') for k in kernels]
+        variants.append(("fixed at Γ", f'kind = "fixed"\nfixed_N = {N}'))
+        if args.big:
+            variants.append(("big fixed N = 45", 'kind = "fixed"\nfixed_N = 45'))
         walls = {}
-        for label, boundary, n_lat in variants:
+        for label, boundary in variants:
             r = run_one(name, boundary, t_end)
             walls[label] = r["wall"]
-            print(f"| {name} | {label} | {n_lat} | {t_end:g} | {r['wall']:.1f} | {r['wall'] / t_end:.3f} | "
-                  f"{r['events']} | {r['residuals']} | {r['jacobians']} | {r['balance']:.1e} | "
+            at = [r["marks"].get(str(m)) for m in marks[:-1]] + [r["wall"]]
+            per = [(b - a) / (mb - ma) if a is not None and b is not None else float("nan")
+                   for a, b, ma, mb in zip([0.0] + at[:-1], at, [0.0] + marks[:-1], marks)]
+            print(f"| {name} | {label} | {t_end:g} | {r['setup']:.1f} | "
+                  + " | ".join("—" if a is None else f"{a:.1f}" for a in at) + " | "
+                  + ", ".join(f"{x:.2f}" for x in per)
+                  + f" | {r['steps']} | {r['events']} | {r['jacobians']} | {r['balance']:.1e} | "
                   f"{r['peak_mb']:.0f} |", flush=True)
-        for label, _, _ in variants:
+        for label, _ in variants:
             if label.startswith("bem"):
-                print(f"| {name} | overhead of {label} (bem / fixed at Γ) | | | "
-                      f"{walls[label] / walls['fixed at Γ']:.2f} | | | | | | |", flush=True)
+                print(f"| {name} | overhead of {label} (bem / fixed at Γ, wall of the runs) | | | "
+                      f"{walls[label] / walls['fixed at Γ']:.2f} |" + " |" * (len(marks) + 5), flush=True)
     return 0
 
 
