@@ -147,7 +147,9 @@ def _run(args) -> int:
 
     def kernel_progress(done, total):
         if not kernel_bars:
-            kernel_bars.append(_progress_bar(f"kernel N = {case.lattice.N}", total, "s-node", args.quiet))
+            modal = case.boundary.kernel == "recursive" and case.boundary.far_field == "half-plane"
+            label, unit = (("modal fit", "Lanczos block") if modal else ("kernel", "s-node"))
+            kernel_bars.append(_progress_bar(f"{label} N = {case.lattice.N}", total, unit, args.quiet))
         kernel_bars[0].total = total
         kernel_bars[0].update(done - kernel_bars[0].n)
 
