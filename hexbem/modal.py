@@ -79,9 +79,11 @@ N     t_window  blocks  P      error_t    β̈ to t_w   β(s)        wall     (L
 8     200       97      4850   2.6e-11    1.1e-10     4.3e-13     28 s     7.8 / 14 / 3.6 s
 12    100       54      3996   1.6e-9     3.8e-11     3.4e-14     17 s     2.8 / 7.9 / 2.3 s
 12    200       97      7178   2.2e-11    7.9e-11     3.6e-13     88 s     18 / 55 / 8 s
+24    100       54      7884   1.3e-9     (not run)   2.7e-14     86 s     10 / 45 / 7 s
 ====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
 
-The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9 and 1.4e-9). A fit
+The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9 and 1.4e-9; for N = 24
+the direct kernel was not computed: more than 20 min on the shared machine). A fit
 for t_window = 100 used to t = 200 is off by 9e-4: the window is a hard limit, not a soft one.
 
 Units: everything is dimensionless (CONVENTIONS §1). Paper: Eqs. (7)–(8) define β, Eqs. (44)–(46) the

@@ -17,7 +17,8 @@ medium, load and solver; t_end = ``--run-end``, default 50) with ``kernel = "rec
 
 Run:  nice -n 5 /work/venv/bin/python validation/bench_modal.py [--N 8 12] [--windows 100 200] [--t-ref 200]
           [--no-ladder] [--run [--run-end 50]]
-      (N = 24: ``--N 24 --windows 100 --t-ref 100 --no-ladder``; the direct kernel to t = 200 would need 2 GB)
+      (N = 24: ``--N 24 --windows 100 --no-direct --no-ladder``: its direct kernel to t = 100 took
+      longer than 15 min on the shared machine, and to t = 200 it would need 2 GB)
 """
 
 from __future__ import annotations
@@ -70,14 +71,15 @@ def s_error(lam, V, t_w, N):
     return float((np.abs(got - exact).max(axis=(1, 2)) / np.abs(exact).max(axis=(1, 2))).max())
 
 
-def fit_row(N, t_w, ref):
+def fit_row(N, t_w, ref, s_check=True):
     t0 = time.perf_counter()
     fit = hm.modal_fit(N, ZETA, t_w, TOL)
     wall = time.perf_counter() - t0
     coeffs = hm.lanczos_coefficients(N, fit.blocks)
     quads = [hm._parity_quadrature(c, fit.blocks) for c in coeffs]
-    e_t = {T: ddot_error((coeffs, quads), ref, T) for T in (100.0, 200.0) if T <= ref.t[-1] + 1e-9}
-    e_s = s_error(fit.poles, fit.vectors, t_w, N)
+    e_t = {} if ref is None else {T: ddot_error((coeffs, quads), ref, T) for T in (100.0, 200.0)
+                                  if T <= ref.t[-1] + 1e-9}
+    e_s = s_error(fit.poles, fit.vectors, t_w, N) if s_check else float("nan")
     i = fit.info
     print(f"{N:>3} {t_w:>6.0f} {fit.blocks:>4} {fit.n_poles:>6} {fit.error_t:>9.1e} {fit.error_s:>9.1e} "
           f"{e_t.get(100.0, float('nan')):>9.1e} {e_t.get(200.0, float('nan')):>9.1e} {e_s:>9.1e} "
@@ -156,6 +158,8 @@ def main(argv=None):
     ap.add_argument("--run", action="store_true")
     ap.add_argument("--run-end", type=float, default=50.0)
     ap.add_argument("--t-ref", type=float, default=T_MAX, help="horizon of the direct reference kernel")
+    ap.add_argument("--no-direct", action="store_true", help="no direct reference kernel (only estimates, s errors)")
+    ap.add_argument("--no-s-check", action="store_true", help="no comparison with hexbem.boundary.compliance")
     args = ap.parse_args(argv)
     print(f"machine: {platform.node()} {platform.machine()} {os.cpu_count()} cpus, load {os.getloadavg()[0]:.2f}, "
           f"python {platform.python_version()}, numpy {np.__version__}")
@@ -166,13 +170,14 @@ def main(argv=None):
     refs = {}
     for N in args.N:
         t0 = time.perf_counter()
-        ref = compute_kernel(N, ZETA, args.t_ref, 0.05, TOL)
+        ref = None if args.no_direct else compute_kernel(N, ZETA, args.t_ref, 0.05, TOL)
         refs[N] = ref
-        print(f"    (direct kernel N = {N} to t = {args.t_ref:g}: {time.perf_counter() - t0:.0f} s, "
-              f"its estimate {ref.error:.1e})", flush=True)
+        if ref is not None:
+            print(f"    (direct kernel N = {N} to t = {args.t_ref:g}: {time.perf_counter() - t0:.0f} s, "
+                  f"its estimate {ref.error:.1e})", flush=True)
         for t_w in args.windows:
-            fit_row(N, t_w, ref)
-    if not args.no_ladder:
+            fit_row(N, t_w, ref, not args.no_s_check)
+    if not args.no_ladder and refs[args.N[0]] is not None:
         N = args.N[0]
         ladder(N, refs[N], [20, 30, 40, 55, 70, 85, 97])
     if args.run:
