@@ -2,7 +2,8 @@
 
 Usage::
 
-    python validation/linear_halfplane.py [CASE] [--t-end T] [--rtol R --atol A]
+    python validation/linear_halfplane.py [CASE] [--t-end T] [--rtol R --atol A] [--kernel direct|recursive]
+                                          [--stabilization ALPHA]
 
 (default CASE ``cases/linear-N8``). The reference is :func:`hexbem.halfplane.time_response`, the
 inverse Laplace transform of Green's displacement × load transform (the paper's Fig. 9 curve, estimated
@@ -15,6 +16,7 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
 import shutil
 import sys
 import tempfile
@@ -39,6 +41,10 @@ def main(argv=None) -> int:
     parser.add_argument("--t-end", type=float, default=None)
     parser.add_argument("--rtol", type=float, default=None)
     parser.add_argument("--atol", type=float, default=None)
+    parser.add_argument("--kernel", default=None, choices=("direct", "recursive"),
+                        help="far-field representation (default: the case's)")
+    parser.add_argument("--stabilization", type=float, default=None,
+                        help="boundary drift feedback rate α (default: the case's; 0 = off)")
     args = parser.parse_args(argv)
     src = Path(args.case)
     with tempfile.TemporaryDirectory() as tmp:
@@ -48,6 +54,14 @@ def main(argv=None) -> int:
             text = (d / "case.toml").read_text()
             text += f"\n[solver]\nrtol = {args.rtol or 1e-7}\natol = {args.atol or 1e-11}\n"
             (d / "case.toml").write_text(text)
+        boundary = {"kernel": f'"{args.kernel}"' if args.kernel else None, "stabilization": args.stabilization}
+        text = (d / "case.toml").read_text()
+        if "[boundary]" not in text:
+            text += "\n[boundary]\n"
+        for key, value in boundary.items():
+            if value is not None:
+                text = re.sub(rf"(?m)^{key} = .*$", "", text).replace("[boundary]", f"[boundary]\n{key} = {value}", 1)
+        (d / "case.toml").write_text(text)
         case = load_case(d)
         if case.nonlinearity.enabled or case.boundary.kind != "bem":
             print(f"{src}: needs a linear case with boundary.kind = 'bem'", file=sys.stderr)

@@ -3,6 +3,7 @@
 Usage::
 
     python validation/nonreflection.py CASE [--fixed-N 40] [--t-end T] [--far-field half-plane|finite]
+                                       [--kernel direct|recursive]
 
 The big lattice (dimension ``--fixed-N``, edge held fixed) carries the case's near field inside it and
 the regular far field outside; until waves reflected at its edge reach a receiver it *is* the
@@ -46,7 +47,8 @@ def _variant(case_dir: Path, tmp: Path, name: str, boundary: str, t_end: float) 
         s = line.strip()
         if s.startswith("["):
             section = s
-        if section == "[boundary]" and s.split("=")[0].strip() in ("kind", "fixed_N", "far_field", "far_field_N"):
+        replaced = {"kind", "fixed_N", "far_field", "far_field_N"} | {b.split("=")[0].strip() for b in boundary.splitlines()}
+        if section == "[boundary]" and s.split("=")[0].strip() in replaced:
             continue
         out.append(line)
         if s == "[boundary]":
@@ -68,6 +70,8 @@ def main(argv=None) -> int:
     parser.add_argument("--far-field", default="half-plane", choices=("half-plane", "finite"))
     parser.add_argument("--far-field-N", type=int, default=None,
                         help="with --far-field finite: its outer dimension (default: --fixed-N)")
+    parser.add_argument("--kernel", default=None, choices=("direct", "recursive"),
+                        help="far-field representation of the bem run (default: the case's)")
     args = parser.parse_args(argv)
     case_dir = Path(args.case)
     case = load_case(case_dir)
@@ -77,6 +81,8 @@ def main(argv=None) -> int:
     far = f'far_field = "{args.far_field}"'
     if args.far_field == "finite":
         far += f"\nfar_field_N = {args.far_field_N or args.fixed_N}"
+    if args.kernel:
+        far += f'\nkernel = "{args.kernel}"'
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
     print(f"command: python {' '.join(sys.argv)}")
     results = {}
