@@ -80,6 +80,7 @@ N     t_window  blocks  P      error_t    β̈ to t_w   β(s)        wall     (L
 12    100       54      3996   1.6e-9     3.8e-11     3.4e-14     17 s     2.8 / 7.9 / 2.3 s
 12    200       97      7178   2.2e-11    7.9e-11     3.6e-13     88 s     18 / 55 / 8 s
 24    100       54      7884   1.3e-9     (not run)   2.7e-14     86 s     10 / 45 / 7 s
+24    200       97      14162  1.7e-11    (not run)   (not run)   446 s    49 / 301 / 28 s
 ====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
 
 The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9 and 1.4e-9; for N = 24
