@@ -12,9 +12,11 @@ Boundary kinds:
   frozen geometry, i.e. the far field. Until the first reflection from the fixed edge returns
   (about 2·(fixed_N √3/2)/c_P, c_P = 0.612) this is the exact half-plane (CONVENTIONS §5).
 - ``bem``: the case's near field alone, with the far field through the boundary equation (Eqs. 44–46,
-  :mod:`hexbem.convolution`). ``far_field = "half-plane"`` takes the kernels of :mod:`hexbem.kernel`
-  (computed once per case and reused); ``far_field = "finite"`` uses the exact modal kernel of the
-  regular lattice out to a fixed edge (:func:`hexbem.farfield.finite_far_field_kernel`).
+  :mod:`hexbem.convolution`, with drift feedback at rate ``boundary.stabilization``).
+  ``far_field = "half-plane"`` takes the kernels of :mod:`hexbem.kernel` (``kernel = "direct"``) or
+  the modal fit of :mod:`hexbem.modal` (``kernel = "recursive"``), each computed once per case and
+  reused; ``far_field = "finite"`` uses the exact modal kernel of the regular lattice out to a fixed
+  edge (:func:`hexbem.farfield.finite_far_field_kernel`, or its modes in recursive mode).
 """
 
 from __future__ import annotations
