@@ -62,8 +62,8 @@ print(json.dumps({"wall": wall, "setup": setup, "marks": marks, "complete": hist
 def run_one(case_name: str, boundary: str, t_end: float) -> dict:
     src = ROOT / "cases" / case_name
     text = (src / "case.toml").read_text()
+    text = re.sub(r'(?m)^kernel = "(direct|recursive)".*$', "", text)     # the variant sets its own
     text = re.sub(r'(?m)^kind = "bem".*$', boundary, text)
-    text = re.sub(r'(?m)^kernel = "(direct|recursive)".*$', "", text)
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp) / case_name
         d.mkdir()
