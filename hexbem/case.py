@@ -110,8 +110,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "lattice out to a fixed edge of dimension far_field_N", "", choices=("half-plane", "finite")),
         "far_field_N": Key(int, 24, "outer dimension of a finite far field (far_field = 'finite')", "", 2, 400),
         "ilt": Key(str, "dehoog", "inverse-Laplace method for the kernels", "", choices=("talbot", "dehoog")),
-        "kernel": Key(str, "direct", "history convolution: sampled kernel, or recursive modes", "",
-                      choices=("direct", "recursive")),
+        "kernel": Key(str, "recursive", "far field in time: recursive damped modes (cost per step independent "
+                      "of the history), or the sampled kernel with the history convolution", "",
+                      choices=("recursive", "direct")),
         "kernel_tolerance": Key(NUMBER, 1e-8, "kernel accuracy relative to max|β̈|", "1", 0, 1e-2,
                                 exclusive_minimum=True),
         "kernel_dt": Key(NUMBER, 0.05, "time step of the sampled kernel β̈(t)", "1/ω0", 0, 1.0,

@@ -90,24 +90,31 @@ def _progress_bar(desc, total, unit, quiet):
 def _kernel(args) -> int:
     import time
 
-    from .kernel import kernel_for_case
-
     case = load_case(args.case)
     if case.boundary.kind != "bem" or case.boundary.far_field != "half-plane":
         raise CaseError(f"{case.directory / 'case.toml'}: [boundary] the case has no half-plane far field "
                         f"(kind = {case.boundary.kind!r}, far_field = {case.boundary.far_field!r}); "
-                        "hexbem kernel computes the half-plane compliance kernel")
+                        "hexbem kernel computes the half-plane compliance kernel or modal fit")
+    modal = case.boundary.kernel == "recursive"
     bars = []
 
     def progress(done, total):
         if not bars:
-            bars.append(_progress_bar(f"kernel N = {case.lattice.N}", total, "s-node", args.quiet))
+            label, unit = ("modal fit", "Lanczos block") if modal else ("kernel", "s-node")
+            bars.append(_progress_bar(f"{label} N = {case.lattice.N}", total, unit, args.quiet))
         bars[0].total = total   # refinement of a window adds nodes
         bars[0].update(done - bars[0].n)
 
     start = time.perf_counter()
     try:
-        result = kernel_for_case(case, progress=progress)
+        if modal:
+            from .modal import modal_fit_for_case
+
+            result = modal_fit_for_case(case, progress=progress)
+        else:
+            from .kernel import kernel_for_case
+
+            result = kernel_for_case(case, progress=progress)
     except ValueError as exc:
         print(f"hexbem: error: {exc}", file=sys.stderr)
         return 1
@@ -115,6 +122,12 @@ def _kernel(args) -> int:
         for bar in bars:
             bar.close()
     wall = time.perf_counter() - start
+    if modal:
+        print(f"modal fit N = {case.lattice.N}, ζ = {case.medium.damping_ratio:g}: {len(result.poles)} damped "
+              f"oscillators ({result.blocks} Lanczos blocks) for 0 < t ≤ {result.t_window:g}; estimated error "
+              f"{result.error_t:.2e} of max|β̈| (tolerance {case.boundary.kernel_tolerance:g}); {wall:.1f} s "
+              f"({result.info.get('origin', 'computed')}: {result.info.get('path', '')})")
+        return 0
     k = result.kernel
     print(f"kernel N = {case.lattice.N}, ζ = {case.medium.damping_ratio:g}: {len(k.beta)} times, dt = {k.dt:g}, "
           f"t_end = {k.t_max:g}; estimated error {result.error:.2e} of max|β̈| "
@@ -189,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")
     p.add_argument("--out", help="PNG path (default: CASE/lattice.png)")
     p.set_defaults(func=_plot_lattice)
-    p = sub.add_parser("kernel", help="compute (or reuse) the far-field compliance kernels of a case")
+    p = sub.add_parser("kernel", help="compute (or reuse) the case's far field: its modal fit (kernel = 'recursive') "
+                                      "or its sampled kernels (kernel = 'direct')")
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_kernel)

@@ -837,9 +837,11 @@ def _deep(*dicts) -> dict:
 
 
 def _boundary_overrides(far_field: str, far_field_N: int) -> dict:
+    # The report's bem runs use the sampled kernel (kernel = "direct"): its convergence study sweeps the
+    # kernel's time step and inverse-Laplace accuracy, which only that representation has.
     if far_field == "finite":
-        return {"boundary": {"kind": "bem", "far_field": "finite", "far_field_N": far_field_N}}
-    return {"boundary": {"kind": "bem", "far_field": "half-plane"}}
+        return {"boundary": {"kind": "bem", "far_field": "finite", "far_field_N": far_field_N, "kernel": "direct"}}
+    return {"boundary": {"kind": "bem", "far_field": "half-plane", "kernel": "direct"}}
 
 
 def _size_overrides(plan: Plan, source_data: dict, N: int, t_end: float) -> dict:
