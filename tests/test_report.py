@@ -114,15 +114,16 @@ def test_toml_roundtrip_of_shipped_cases():
 
 
 def test_full_plan_uses_shipped_cases_unchanged():
-    # With the half-plane far field and t = 100 the full plan's overrides all equal the shipped values,
-    # so the shipped case directories are used as they are (and share their kernel caches).
+    # With the half-plane far field and t = 100 the full plan's overrides all equal the shipped values but
+    # one: the report pins kernel = "direct" (its convergence study sweeps the sampled kernel), while the
+    # shipped cases use the recursive default. Nothing else of a shipped case is changed.
     plan = R.full_plan()
     for (size, _), source in plan.nonlinear_cases.items():
         data = tomllib.loads((CASES / source / "case.toml").read_text())
         N = plan.N_small if size == "small" else plan.N_large
         o = R._deep(R._size_overrides(plan, data, N, plan.t_end), plan.nonlinear_overrides,
                     R._boundary_overrides("half-plane", plan.fixed_N_nonlinear))
-        assert R._minimal(o, data) == {}, source
+        assert R._minimal(o, data) == {"boundary": {"kernel": "direct"}}, source
 
 
 def test_run_hash_depends_on_text_time_and_code():
