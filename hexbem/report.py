@@ -21,7 +21,11 @@ Modes
   A few minutes on 2 cores.
 - ``quick=False``: the shipped cases (``linear-N8``, ``nonlinear-N8-{1,2}MN``,
   ``nonlinear-N12-{1,2}MN``, t_end = 100) and fixed-lattice variants (fixed_N = 45 linear, 40
-  nonlinear), 200 frequencies, the 1 MN pair with frozen geometry. Hours.
+  nonlinear), 200 frequencies, both pairs again with frozen geometry. About an hour on 2 cores.
+
+The ``bem`` runs use the sampled kernel (``kernel = "direct"``), whose time step and accuracy the
+convergence study sweeps; the linear case and the frozen-geometry pairs are run again with the
+recursive (modal) far field and compared with the direct runs (``Plan.recursive``).
 
 When the half-plane kernel (:mod:`hexbem.kernel`) cannot be used, the ``bem`` runs use the finite far
 field (``far_field = "finite"``) of the same dimension as the big fixed lattice, and the report says
@@ -92,7 +96,7 @@ PAPER_EVENTS_NOTE = ("The paper's lattice realisation (its random perturbation) 
 #: contamination below about 1e-8 of the response.
 REFLECTION_SPEED = 1.2
 #: Targets of issue 6.
-TARGETS = {"laplace": 1e-10, "linear": 1e-4, "nonlinear": 1e-3, "t_large": 100.0}
+TARGETS = {"laplace": 1e-10, "linear": 1e-4, "nonlinear": 1e-3, "t_large": 100.0, "recursive": 1e-5}
 #: Package files that never change results (excluded from :func:`code_version`).
 NOT_RESULT_CODE = frozenset({"report.py", "figures.py", "plots.py", "cli.py", "__main__.py"})
 #: Transition names used by :func:`event_counts`.
@@ -414,6 +418,8 @@ class Plan:
     frozen_geometry: tuple = ()
     convergence: bool = True
     far_field: str = "auto"            # "auto" (half-plane if usable, else finite), "half-plane", "finite"
+    #: also run the linear case and the frozen-geometry pairs with kernel = "recursive" (the modal far field)
+    recursive: bool = True
 
 
 def quick_plan() -> Plan:
@@ -426,9 +432,9 @@ def quick_plan() -> Plan:
 
 def full_plan() -> Plan:
     """The shipped cases: N = 8 vs 12, t = 100, fixed lattices 45 (linear) and 40 (nonlinear), 200 frequencies,
-    and the 1 MN pair again with frozen geometry."""
+    and both pairs again with frozen geometry (direct and recursive far field)."""
     return Plan(mode="full", t_end=100.0, N_small=8, N_large=12, fixed_N=45, fixed_N_nonlinear=40,
-                receivers=((0, 0), (8, 4)), n_omega=200, frozen_geometry=("1 MN",))
+                receivers=((0, 0), (8, 4)), n_omega=200, frozen_geometry=("1 MN", "2 MN"))
 
 
 @dataclass
@@ -1040,6 +1046,26 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                              + ("" if bool(ilt.get("reached", True)) else ", tolerance **not reached**"),
                              "all", float(ilt["error"]), TARGETS["linear"], f"[0, {r_bem.ds.time.values[-1]:.1f}]",
                              f"`{cmp_cmd} {_rel(r_bem.path)} ilt` (tol {ilt_tol:g})"))
+        rec_worst = []
+        if plan.recursive:
+            # The recursive (modal) far field against the direct one, and against the half-plane.
+            o = _minimal(_deep(lin_base, _boundary_overrides(far_field, plan.fixed_N),
+                               {"boundary": {"kernel": "recursive"}}), lin_data)
+            r_rec = runner.run(_spec("linear-bem-recursive", plan.linear_case, o,
+                                     "linear BKV lattice, recursive (modal) far field"))
+            c_rd = compare_runs(r_rec.ds, r_bem.ds, lrec)
+            for i, r in enumerate(lrec):
+                lin_rows.append(("BKV recursive (modal far field) vs BKV direct", _rec(r), c_rd[r][0],
+                                 TARGETS["recursive"], f"[0, {c_rd[r][1]:.1f}]",
+                                 f"`{cmp_cmd} {_rel(r_rec.path)} {_rel(r_bem.path)} --receivers {r[0]},{r[1]}`"))
+                rec_worst.append(c_rd[r][0])
+                if ilt is not None and far_field == "half-plane":
+                    e, tl = compare_series(r_rec.ds.time.values, receiver_series(r_rec.ds, r), r_bem.ds.time.values,
+                                           ilt["values"][:, i], None)
+                    lin_rows.append(("BKV recursive vs half-plane (inverse Laplace)", _rec(r), e, TARGETS["linear"],
+                                     f"[0, {tl:.1f}]", f"`{cmp_cmd} {_rel(r_rec.path)} ilt --receivers {r[0]},{r[1]}`"))
+            rep.headline.append(("Recursive vs direct far field: rel. L2, linear case", max(rec_worst),
+                                 TARGETS["recursive"], f"{cmp_cmd} {_rel(r_rec.path)} {_rel(r_bem.path)}"))
         curves[f"BKV lattice on IDA (bem, N = {plan.N_small})"] = (r_bem.ds.time.values,
                                                                     receiver_series(r_bem.ds, lrec[1]))
         curves[f"fixed lattice N = {plan.fixed_N}"] = (r_fix.ds.time.values, receiver_series(r_fix.ds, lrec[1]))
@@ -1132,23 +1158,27 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                                "boundary." if plan.frozen_geometry else ""))
         frozen_worst = []
         for amp in plan.frozen_geometry:
-            pair = {}
-            for size in ("small", "large"):
-                source = plan.nonlinear_cases[(size, amp)]
-                data, _, _ = runner.source_data(source)
-                N = plan.N_small if size == "small" else plan.N_large
-                o = _deep(_size_overrides(plan, data, N, t_end), plan.nonlinear_overrides,
-                          {"nonlinearity": {"geometry": "linear"}},
-                          _boundary_overrides(far_field, plan.fixed_N_nonlinear))
-                pair[size] = runner.run(_spec(f"nonlinear-N{N}-{amp.replace(' ', '')}-frozen-bem", source,
-                                              _minimal(o, data), f"nonlinear N = {N}, {amp}, frozen geometry"))
-            c = compare_runs(pair["small"].ds, pair["large"].ds, lrec)
-            for r in lrec:
-                nl_rows.append((f"N = {plan.N_small} vs N = {plan.N_large}, {amp}, frozen geometry", _rec(r), c[r][0],
-                                TARGETS["nonlinear"], f"[0, {c[r][1]:.1f}] (common window)",
-                                f"`{cmp_cmd} {_rel(pair['small'].path)} {_rel(pair['large'].path)} "
-                                f"--receivers {r[0]},{r[1]}`"))
-                frozen_worst.append(c[r][0])
+            for kernel in ("direct", "recursive") if plan.recursive else ("direct",):
+                pair = {}
+                tag = "" if kernel == "direct" else "-recursive"
+                for size in ("small", "large"):
+                    source = plan.nonlinear_cases[(size, amp)]
+                    data, _, _ = runner.source_data(source)
+                    N = plan.N_small if size == "small" else plan.N_large
+                    o = _deep(_size_overrides(plan, data, N, t_end), plan.nonlinear_overrides,
+                              {"nonlinearity": {"geometry": "linear"}},
+                              _boundary_overrides(far_field, plan.fixed_N_nonlinear), {"boundary": {"kernel": kernel}})
+                    pair[size] = runner.run(_spec(f"nonlinear-N{N}-{amp.replace(' ', '')}-frozen{tag}-bem", source,
+                                                  _minimal(o, data),
+                                                  f"nonlinear N = {N}, {amp}, frozen geometry, {kernel} far field"))
+                c = compare_runs(pair["small"].ds, pair["large"].ds, lrec)
+                for r in lrec:
+                    nl_rows.append((f"N = {plan.N_small} vs N = {plan.N_large}, {amp}, frozen geometry"
+                                    + ("" if kernel == "direct" else ", recursive far field"), _rec(r), c[r][0],
+                                    TARGETS["nonlinear"], f"[0, {c[r][1]:.1f}] (common window)",
+                                    f"`{cmp_cmd} {_rel(pair['small'].path)} {_rel(pair['large'].path)} "
+                                    f"--receivers {r[0]},{r[1]}`"))
+                    frozen_worst.append(c[r][0])
         if frozen_worst:
             rep.headline.append((f"Nonlinear, frozen geometry: rel. L2, N = {plan.N_small} vs N = {plan.N_large} "
                                  f"({', '.join(plan.frozen_geometry)})", max(frozen_worst), TARGETS["nonlinear"],

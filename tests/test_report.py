@@ -249,12 +249,14 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     readme = R.validate(out=out, plan=_tiny_plan(), progress=False)
     text = readme.read_text()
     first = len(counted)
-    # linear bem + fixed, 4 nonlinear bem, 2 nonlinear fixed, the convergence reference (a tight fixed
-    # lattice: with the finite far field it is the same system) and the run without drift feedback
-    # (stabilization 0); the convergence points at the default settings are the linear bem run itself
-    # and are not run again.
-    assert first == 10, counted
+    # linear bem + fixed, the linear bem run with the recursive far field, 4 nonlinear bem, 2 nonlinear
+    # fixed, the convergence reference (a tight fixed lattice: with the finite far field it is the same
+    # system) and the run without drift feedback (stabilization 0); the convergence points at the default
+    # settings are the linear bem run itself and are not run again.
+    assert first == 11, counted
     assert "stabilization α" in text
+    assert "BKV recursive (modal far field) vs BKV direct" in text
+    assert "Recursive vs direct far field" in text
     for name in ("fig07-laplace-origin.png", "fig08-laplace-receiver.png", "fig09-time-linear.png",
                  "fig11-nonlinear-0-0.png", "fig12-nonlinear-1-1.png", "fig13-deformed-1MN.png",
                  "fig13-deformed-2MN.png", "fig14-energy.png", "fig-convergence.png"):
@@ -301,7 +303,7 @@ def test_code_change_invalidates(tmp_path, counted, monkeypatch):
     plan.nonlinear_cases = {k: v for k, v in plan.nonlinear_cases.items() if k[1] == "1 MN"}
     R.validate(out=tmp_path, plan=plan, progress=False)
     n = len(counted)
-    assert n == 5     # linear bem and fixed, nonlinear N = 2 and 3, nonlinear fixed
+    assert n == 6     # linear bem (direct and recursive) and fixed, nonlinear N = 2 and 3, nonlinear fixed
     R.validate(out=tmp_path, plan=plan, progress=False)
     assert len(counted) == n
     monkeypatch.setattr(R, "code_version", lambda *roots: "src-changed")
