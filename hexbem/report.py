@@ -481,32 +481,27 @@ def _readable(path) -> None:
     os.chmod(path, 0o666 & ~umask)
 
 
-def _atomic_write_text(path: Path, text: str) -> Path:
+def _atomic(path: Path, suffix: str, write) -> Path:
+    """Write ``path`` atomically: ``write(tmp)`` fills a temporary file beside it, which then replaces it."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
+        write(tmp)
         _readable(tmp)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
     return path
+
+
+def _atomic_write_text(path: Path, text: str) -> Path:
+    return _atomic(path, ".tmp", lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
 
 
 def _atomic_savez(path: Path, **arrays) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
-    os.close(fd)
-    try:
-        np.savez(tmp, **arrays)
-        _readable(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
+    return _atomic(path, ".npz", lambda tmp: np.savez(tmp, **arrays))
 
 
 class Runner:
