@@ -219,17 +219,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
+def dispatch(parser, argv, errors=(CaseError,)) -> int:
+    """Parse ``argv`` and run the chosen sub-command; the ``errors`` print as one line with exit status 2."""
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
     try:
         return args.func(args)
-    except CaseError as exc:
+    except errors as exc:
         print(f"hexbem: error: {exc}", file=sys.stderr)
         return 2
+
+
+def main(argv=None) -> int:
+    try:
+        return dispatch(build_parser(), argv)
     except KeyboardInterrupt:
         print("hexbem: interrupted", file=sys.stderr)
         return 130

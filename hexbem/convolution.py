@@ -305,15 +305,12 @@ def _graded_levels(value, slope, dt, tol, beta_scale, max_level=8):
         coarse = np.arange(0, J, step)
         if len(coarse) < 4:
             break
-        j = np.minimum(np.arange(J) // step, len(coarse) - 2)
         h = step * dt
         err = np.zeros(J)
         for c0 in range(0, coarse[-1], 256):        # in chunks: J·n² at N = 24 would not fit at once
             sl = slice(c0, min(coarse[-1], c0 + 256))
-            a, b = coarse[j[sl]], coarse[j[sl] + 1]
-            u = ((lag[sl] - a * dt) / h)[:, None, None]
-            interp = ((1 + 2 * u) * (1 - u) ** 2 * value[a] + u * (1 - u) ** 2 * h * slope[a]
-                      + u * u * (3 - 2 * u) * value[b] + u * u * (u - 1) * h * slope[b])
+            nodes = coarse[c0 // step: (sl.stop - 1) // step + 2]     # the coarse nodes around this chunk
+            interp = _hermite(value[nodes], slope[nodes], h, lag[sl] - nodes[0] * dt)
             err[sl] = np.abs(interp - value[sl]).max(axis=(1, 2))
         bad = np.flatnonzero(err > tol * scale)
         begin = max(int(np.ceil((bad[-1] + 1 if len(bad) else 0) / step)) * step, starts[-1])

@@ -1586,15 +1586,9 @@ def main(argv=None) -> int:
     p.add_argument("--receivers", nargs="+", default=["0,0", "8,4"])
     p.add_argument("--omega", nargs=3, default=["0.02", "2", "200"], metavar=("MIN", "MAX", "COUNT"))
     p.set_defaults(func=_cmd_laplace)
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    try:
-        return args.func(args)
-    except (CaseError, Unavailable, KeyError) as exc:
-        print(f"hexbem: error: {exc}", file=sys.stderr)
-        return 2
+    from .cli import dispatch
+
+    return dispatch(parser, argv, (CaseError, Unavailable, KeyError))
 
 
 if __name__ == "__main__":
