@@ -5,7 +5,8 @@ optional and has the default shown in :func:`reference`):
 
 - ``[medium]`` density (kg/m³), youngs_modulus (Pa), spacing ℓ (m), thickness h (m), damping_ratio ζ.
 - ``[lattice]`` N, perturbation σ/ℓ, seed, match_N (perturb only inside that smaller lattice).
-- ``[nonlinearity]`` enabled, geometry ("nonlinear" | "linear"), friction_ratio F_cr/F̂, lock_distance
+- ``[nonlinearity]`` enabled, geometry ("nonlinear" | "linear"), radius (the dimension of the region
+  that holds BKV elements and nonlinear geometry, 0 = N), friction_ratio F_cr/F̂, lock_distance
   d_min/d0, lock_stiffness_ratio K_l/K_e, bingham_damping_ratio C_f/C_e, hysteresis, and
   ``[[nonlinearity.weak_clusters]]`` tables with factor and either center = [x, z] (ℓ) and radius (ℓ)
   or elements = [[m1, n1, m2, n2], …].
@@ -79,6 +80,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "enabled": Key(bool, False, "BKV friction and lock on (false = linear Kelvin-Voigt lattice)"),
         "geometry": Key(str, "nonlinear", "bond directions from current positions, or frozen", "",
                         choices=("nonlinear", "linear")),
+        "radius": Key(int, 0, "BKV elements and nonlinear geometry only inside the near field of this dimension, "
+                      "away from its interface (0 = N); outside it, linear Kelvin-Voigt with frozen geometry, "
+                      "as in the far field", "", 0, 200),
         "friction_ratio": Key(NUMBER, 0.4, "critical friction force F_cr / load amplitude F̂", "1", 0,
                               exclusive_minimum=True),
         "lock_distance": Key(NUMBER, 0.9, "lock distance d_min / d0", "1", 0, 1.0, exclusive_minimum=True),
@@ -154,6 +158,7 @@ class LatticeSpec:
 class NonlinearitySpec:
     enabled: bool
     geometry: str
+    radius: int
     friction_ratio: float
     lock_distance: float
     lock_stiffness_ratio: float
@@ -359,6 +364,8 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
     nl["weak_clusters"] = _weak_clusters(origin, nl["weak_clusters"])
     for key in ("friction_ratio", "lock_distance", "lock_stiffness_ratio", "bingham_damping_ratio", "hysteresis"):
         nl[key] = float(nl[key])
+    if nl["radius"] > lat.N:
+        raise CaseError(f"{origin}: [nonlinearity] radius = {nl['radius']} must be <= N = {lat.N} (0 means N)")
     nonlinearity = NonlinearitySpec(**nl)
     ld = v["load"]
     m, n = ld["particle"]

@@ -21,10 +21,11 @@ Modes
   A few minutes on 2 cores.
 - ``quick=False``: the shipped cases (``linear-N8``, ``nonlinear-N8-{1,2}MN``,
   ``nonlinear-N12-{1,2}MN``, t_end = 100) and fixed-lattice variants (fixed_N = 45 linear, 40
-  nonlinear), 200 frequencies, both pairs again with frozen geometry. About an hour on 2 cores.
+  nonlinear), 200 frequencies, and both pairs again with the N = 12 model's nonlinearity confined to
+  the N = 8 region (``nonlinearity.radius = 8``). About 20 minutes on 2 cores.
 
 The ``bem`` runs use the sampled kernel (``kernel = "direct"``), whose time step and accuracy the
-convergence study sweeps; the linear case and the frozen-geometry pairs are run again with the
+convergence study sweeps; the linear case and the confined pairs are run again with the
 recursive (modal) far field and compared with the direct runs (``Plan.recursive``).
 
 When the half-plane kernel (:mod:`hexbem.kernel`) cannot be used, the ``bem`` runs use the finite far
@@ -412,29 +413,30 @@ class Plan:
     kernel_tolerances: tuple = (1e-5, 1e-8)
     ilt_tolerances: tuple = (1e-4, 1e-6, 1e-8, 1e-10)
     reference_tolerance: tuple = (1e-10, 1e-14)
-    #: amplitudes at which N small vs N large is also run with frozen geometry (nonlinearity.geometry = "linear"):
-    #: separates the boundary's non-reflection from the geometric nonlinearity of the ring between the two Γ,
-    #: which the smaller model's linear far field cannot have
-    frozen_geometry: tuple = ()
+    #: amplitudes at which N small vs N large is also run with the large model's BKV elements and nonlinear
+    #: geometry confined to the small model's near field (nonlinearity.radius = N_small): the two are then the
+    #: same system, and their difference is the boundary's alone. Without it the ring between the two Γ is
+    #: nonlinear in the large model and linear (far field) in the small one.
+    confined: tuple = ()
     convergence: bool = True
     far_field: str = "auto"            # "auto" (half-plane if usable, else finite), "half-plane", "finite"
-    #: also run the linear case and the frozen-geometry pairs with kernel = "recursive" (the modal far field)
+    #: also run the linear case and the confined pairs with kernel = "recursive" (the modal far field)
     recursive: bool = True
 
 
 def quick_plan() -> Plan:
     """N = 4 vs 6, fixed lattice 16, t = 30, 40 frequencies; a weak cluster that fits inside N = 4."""
     return Plan(mode="quick", t_end=30.0, N_small=4, N_large=6, fixed_N=16, fixed_N_nonlinear=16,
-                receivers=((0, 0), (4, 2)), n_omega=40, frozen_geometry=("1 MN",),
+                receivers=((0, 0), (4, 2)), n_omega=40, confined=("1 MN",),
                 nonlinear_overrides={"lattice": {"match_N": 4}, "nonlinearity": {"weak_clusters": [
                     {"center": [-1.0, 1.7], "radius": 0.9, "factor": 0.2}]}})
 
 
 def full_plan() -> Plan:
     """The shipped cases: N = 8 vs 12, t = 100, fixed lattices 45 (linear) and 40 (nonlinear), 200 frequencies,
-    and both pairs again with frozen geometry (direct and recursive far field)."""
+    and both pairs again with the N = 12 nonlinearity confined to N = 8 (direct and recursive far field)."""
     return Plan(mode="full", t_end=100.0, N_small=8, N_large=12, fixed_N=45, fixed_N_nonlinear=40,
-                receivers=((0, 0), (8, 4)), n_omega=200, frozen_geometry=("1 MN", "2 MN"))
+                receivers=((0, 0), (8, 4)), n_omega=200, confined=("1 MN", "2 MN"))
 
 
 @dataclass
@@ -811,7 +813,7 @@ class Report:
         self.plan = plan
         self.sections: list[str] = []
         self.missing: list[str] = []
-        self.headline: list[tuple] = []   # (quantity, value, target, command)
+        self.headline: list[tuple] = []   # (quantity, value, target, command[, why a miss is expected])
         self.figures: list[str] = []
 
     def figure(self, plot, name: str) -> str:
@@ -1127,11 +1129,15 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                                 + (" (identical systems)" if same_system else " (before the first edge reflection)"),
                                 f"`{cmp_cmd} {_rel(a.path)} {_rel(f.path)} --receivers {r[0]},{r[1]}"
                                 + ("" if same_system else f" --t-max {t_refl_nl[r]:.2f}") + "`"))
-        rep.headline.append((f"Nonlinear: rel. L2, N = {plan.N_small} vs N = {plan.N_large} (worst of receivers and "
-                             f"amplitudes)", max(nl_worst) if nl_worst else None, TARGETS["nonlinear"],
-                             f"{cmp_cmd} A.nc B.nc (rows below)",
-                             # quick mode's small near field puts Γ inside the nonlinear zone (see the notes)
-                             plan.mode != "quick"))
+        rep.headline.append((f"Nonlinear: rel. L2, N = {plan.N_small} vs N = {plan.N_large}, each nonlinear out to its "
+                             f"own Γ (worst of receivers and amplitudes)", max(nl_worst) if nl_worst else None,
+                             TARGETS["nonlinear"], f"{cmp_cmd} A.nc B.nc (rows below)",
+                             # why a miss here is not the boundary's: the two models are different systems
+                             "not expected in quick mode: the nonlinear zone reaches Γ of the small near field, "
+                             "see below" if plan.mode == "quick" else
+                             f"the models differ in the ring between the two Γ, nonlinear in N = {plan.N_large} and "
+                             f"linear far field in N = {plan.N_small}; see below"
+                             + ("; the same-system row is the boundary's test" if plan.confined else "")))
         nl_notes = []
         for amp in amps:
             n_ev, n_el = events_beyond(nl[("large", amp)].ds, plan.N_small)
@@ -1149,10 +1155,13 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                             f"N = {plan.N_large} the larger model has this geometric nonlinearity and the smaller "
                             f"model's far field, being linear, has not; that difference grows with the amplitude and "
                             f"is physics, not reflection."
-                            + (" The frozen-geometry rows (`geometry = \"linear\"`) remove it and isolate the "
-                               "boundary." if plan.frozen_geometry else ""))
-        frozen_worst = []
-        for amp in plan.frozen_geometry:
+                            + (f" The confined rows give the larger model `nonlinearity.radius = {plan.N_small}` "
+                               f"(BKV elements and nonlinear geometry only inside the N = {plan.N_small} near field, "
+                               f"away from its Γ; linear and frozen outside, as the smaller model's far field is): "
+                               f"then the two models are the same system and their difference is the boundary's."
+                               if plan.confined else ""))
+        confined_worst = []
+        for amp in plan.confined:
             for kernel in ("direct", "recursive") if plan.recursive else ("direct",):
                 pair = {}
                 tag = "" if kernel == "direct" else "-recursive"
@@ -1160,23 +1169,30 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                     source = plan.nonlinear_cases[(size, amp)]
                     data, _, _ = runner.source_data(source)
                     N = plan.N_small if size == "small" else plan.N_large
+                    # The small model needs nothing more (radius = N is the default): its direct run is the
+                    # main nonlinear run above, reused through the run hash.
                     o = _deep(_size_overrides(plan, data, N, t_end), plan.nonlinear_overrides,
-                              {"nonlinearity": {"geometry": "linear"}},
+                              {"nonlinearity": {"radius": plan.N_small}} if size == "large" else {},
                               _boundary_overrides(far_field, plan.fixed_N_nonlinear), {"boundary": {"kernel": kernel}})
-                    pair[size] = runner.run(_spec(f"nonlinear-N{N}-{amp.replace(' ', '')}-frozen{tag}-bem", source,
-                                                  _minimal(o, data),
-                                                  f"nonlinear N = {N}, {amp}, frozen geometry, {kernel} far field"))
+                    name = (f"nonlinear-N{N}-{amp.replace(' ', '')}-bem" if size == "small" and kernel == "direct"
+                            else f"nonlinear-N{N}-{amp.replace(' ', '')}{'-confined' if size == 'large' else ''}"
+                                 f"{tag}-bem")
+                    pair[size] = runner.run(_spec(name, source, _minimal(o, data),
+                                                  f"nonlinear N = {N}, {amp}"
+                                                  + (f", nonlinearity confined to N = {plan.N_small}"
+                                                     if size == "large" else "") + f", {kernel} far field"))
                 c = compare_runs(pair["small"].ds, pair["large"].ds, lrec)
                 for r in lrec:
-                    nl_rows.append((f"N = {plan.N_small} vs N = {plan.N_large}, {amp}, frozen geometry"
+                    nl_rows.append((f"N = {plan.N_small} vs N = {plan.N_large} confined to N = {plan.N_small}, {amp}"
                                     + ("" if kernel == "direct" else ", recursive far field"), _rec(r), c[r][0],
                                     TARGETS["nonlinear"], f"[0, {c[r][1]:.1f}] (common window)",
                                     f"`{cmp_cmd} {_rel(pair['small'].path)} {_rel(pair['large'].path)} "
                                     f"--receivers {r[0]},{r[1]}`"))
-                    frozen_worst.append(c[r][0])
-        if frozen_worst:
-            rep.headline.append((f"Nonlinear, frozen geometry: rel. L2, N = {plan.N_small} vs N = {plan.N_large} "
-                                 f"({', '.join(plan.frozen_geometry)})", max(frozen_worst), TARGETS["nonlinear"],
+                    confined_worst.append(c[r][0])
+        if confined_worst:
+            rep.headline.append((f"Nonlinear, same system: rel. L2, N = {plan.N_small} vs N = {plan.N_large} with "
+                                 f"its nonlinearity confined to N = {plan.N_small} ({', '.join(plan.confined)}, "
+                                 f"both far fields)", max(confined_worst), TARGETS["nonlinear"],
                                  f"{cmp_cmd} A.nc B.nc (rows below)"))
         figs_nl = []
         for number, r in ((11, lrec[0]), (12, lrec[1])):
@@ -1397,10 +1413,10 @@ def _render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fi
           ""]
     L += ["## Headline numbers", "", "| quantity | value | target | met | reproduce |",
                                      "| --- | --- | --- | --- | --- |"]
-    for q, v, tgt, cmd, *gating in rep.headline:
+    for q, v, tgt, cmd, *why in rep.headline:
         met = _ok(v, tgt)
-        if gating and not gating[0] and met == "**no**":
-            met = "no (not expected in quick mode: the nonlinear zone reaches Γ of the small near field, see below)"
+        if why and met == "**no**":
+            met = f"no ({why[0]})"
         L.append(f"| {q} | {_fmt(v)} | ≤ {tgt:g} | {met} | `{cmd}` |")
     reached = "yes" if large_t >= TARGETS["t_large"] - 1e-9 else \
         "**no**" + (" (quick mode)" if plan.mode == "quick" else "")

@@ -56,11 +56,17 @@ def build_dae(case, N_total: int | None = None, kernel=None):
     gamma_N[[lat.index(*p) for p in geo.interface(N)]] = True
     inside = inside_p[lat.bonds].all(axis=1)
     nlspec = case.nonlinearity
-    away_from_gamma = inside & ~gamma_N[lat.bonds].any(axis=1)
-    nonlinear = away_from_gamma & nlspec.enabled
     # Elements touching Γ are Kelvin–Voigt with frozen geometry: the bonds along Γ are shared half and
     # half with the linear far field, so only this keeps the coupled system the one the far field assumes.
-    geometric = away_from_gamma & (nlspec.geometry == "nonlinear")
+    # ``radius`` < N confines BKV and nonlinear geometry further, to the near field of that dimension away
+    # from its interface: then a case of dimension N and one of dimension ``radius`` are the same system.
+    R = nlspec.radius or N
+    gamma_R = np.zeros(lat.n_particles, bool)
+    gamma_R[[lat.index(*p) for p in geo.interface(R)]] = True
+    active = (inside & ~gamma_N[lat.bonds].any(axis=1)
+              & geo.in_near_field(lat.mn, R)[lat.bonds].all(axis=1) & ~gamma_R[lat.bonds].any(axis=1))
+    nonlinear = active & nlspec.enabled
+    geometric = active & (nlspec.geometry == "nonlinear")
     F_hat = case.load_amplitude
     params = rh.ElementParams.from_rest_lengths(
         lat.rest_length[nonlinear], K_e[nonlinear], C_e[nonlinear],

@@ -65,6 +65,8 @@ BAD = [
     ("[output]\nvariables = [\"pressure\"]\n", r"variables\[0\] = 'pressure' is not allowed"),
     ("[time]\nend = 1.0\noutput_interval = 2.0\n", r"output_interval = 2 must not exceed end = 1"),
     ("[lattice]\nN = 4\nmatch_N = 6\n", r"match_N = 6 must be <= N = 4"),
+    ("[lattice]\nN = 4\n[nonlinearity]\nradius = 6\n", r"\[nonlinearity\] radius = 6 must be <= N = 4"),
+    ("[nonlinearity]\nradius = -1\n", r"\[nonlinearity\] radius = -1 is out of range; it must be >= 0"),
     ("[boundary]\nkind = \"fixed\"\nfixed_N = 4\n", r"fixed_N = 4 must be >= the near field's N = 8"),
     ("[lattice]\nperturbation = 0.3\nseed = 0\n", r"inverts a triangle"),
     ("[nonlinearity]\nenabled = true\n[[nonlinearity.weak_clusters]]\ncenter = [0.0, 6.9]\nradius = 1.0\n",

@@ -210,7 +210,8 @@ def _tiny_plan() -> R.Plan:
     return R.Plan(mode="test", t_end=2.0, N_small=2, N_large=3, fixed_N=6, fixed_N_nonlinear=6,
                   receivers=((0, 0), (1, 1)), n_omega=3, omega=(0.3, 2.0), far_field="finite",
                   nonlinear_overrides={"lattice": {"match_N": 2}, "nonlinearity": {"weak_clusters": []}},
-                  tolerances=((1e-7, 1e-11),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=())
+                  tolerances=((1e-7, 1e-11),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=(),
+                  confined=("1 MN",))
 
 
 def _stub_figures(monkeypatch, dpi=None):
@@ -252,8 +253,14 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     # linear bem + fixed, the linear bem run with the recursive far field, 4 nonlinear bem, 2 nonlinear
     # fixed, the convergence reference (a tight fixed lattice: with the finite far field it is the same
     # system) and the run without drift feedback (stabilization 0); the convergence points at the default
-    # settings are the linear bem run itself and are not run again.
-    assert first == 11, counted
+    # settings are the linear bem run itself and are not run again. The confined pair at 1 MN adds N = 3 confined
+    # (direct), and N = 2 and N = 3 confined (recursive); its N = 2 direct run is the nonlinear bem run, reused.
+    assert first == 14, counted
+    assert "nonlinear-N3-1MN-confined-bem" in counted and "nonlinear-N2-1MN-bem" in counted
+    # Confined to N = 2, the N = 3 model is the N = 2 model's system (same finite far field): they agree to
+    # the solver's tolerance (rtol 1e-7 on a 2-time-unit run), far inside the 1e-3 target.
+    row = next(line for line in text.splitlines() if line.startswith("| Nonlinear, same system"))
+    assert float(row.split("|")[2]) <= 1e-4, row
     assert "stabilization α" in text
     assert "BKV recursive (modal far field) vs BKV direct" in text
     assert "Recursive vs direct far field" in text

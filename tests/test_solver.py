@@ -99,6 +99,27 @@ def test_energy_balance_converges_with_tolerance(tmp_path, nonlinear_run):
     assert ds.energy_dissipated.values[-1] > 0.3 * ds.work_input.values[-1]   # the friction/lock runs dissipate
 
 
+def _active_elements(case):
+    """The BKV and the geometrically nonlinear elements of a case's DAE, as sets of particle-pair coordinates."""
+    dae, lat, _, _ = build_dae(case)
+    pairs = [tuple(sorted(map(tuple, lat.mn[b].tolist()))) for b in lat.bonds]
+    return ({pairs[e] for e in np.flatnonzero(dae.nonlinear)}, {pairs[e] for e in np.flatnonzero(dae.geometric)})
+
+
+def test_nonlinearity_radius_makes_a_bigger_lattice_the_same_system(tmp_path):
+    # With radius = 4, an N = 6 lattice (perturbed inside N = 4) has BKV elements and nonlinear geometry
+    # exactly where the N = 4 lattice has them: every element with both ends inside the N = 4 near field
+    # and none on its Γ. Outside, elements are linear and frozen, as the far field of the N = 4 model is.
+    small = NONLINEAR.format(rtol=1e-7)
+    big = small.replace("N = 4\n", "N = 6\nmatch_N = 4\n", 1)
+    nl4, geo4 = _active_elements(_case(tmp_path, small, "n4"))
+    nl6, geo6 = _active_elements(_case(tmp_path, big, "n6"))
+    nl6r, geo6r = _active_elements(_case(tmp_path, big.replace("enabled = true", "enabled = true\nradius = 4"), "n6r"))
+    assert nl4 and nl4 == geo4
+    assert nl6r == nl4 and geo6r == geo4
+    assert nl4 < nl6 and len(nl6) > len(nl4) + 30      # without the radius the ring 4 < r < 6 is BKV too
+
+
 def test_linear_run_against_modal_superposition(tmp_path):
     # Independent reference: with C = 2ζK the fixed-edge lattice decouples into damped modes,
     # q̈ + 2ζω² q̇ + ω² q = φᵀ f(t), integrated here with DOP853 at rtol 1e-12.
