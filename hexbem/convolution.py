@@ -367,12 +367,26 @@ class ModalConvolution:
 
     With g linear over a step of length h, each oscillator advances exactly: in the eigen-coordinates
     ξ_j of its two roots r_j, ξ_j(h) = e^{r_j h} ξ_j + c_j h [φ1(r_j h) f0 + φ2(r_j h)(f1 − f0)],
-    c_1 = −c_2 = 1/(r_1 − r_2), z = ξ_1 + ξ_2, ż = r_1 ξ_1 + r_2 ξ_2. The cost per trial time is
-    O(P n + P n²) for P components and n interface dofs, independent of the length of the history.
-    Same interface as :class:`HistoryConvolution`: :meth:`accept` and :meth:`split`.
+    c_1 = −c_2 = 1/(r_1 − r_2), z = ξ_1 + ξ_2, ż = r_1 ξ_1 + r_2 ξ_2. Same interface as
+    :class:`HistoryConvolution`: :meth:`accept` and :meth:`split`.
+
+    Cost. An underdamped component (ζ²λ < 1) has r_2 = r̄_1 and, g being real, ξ_2 = ξ̄_1: it is
+    carried by ξ_1 alone (an overdamped one by both real roots). The products with V are the only
+    O(P n) work: V @ y once per new trial time and Vᵀ g once per accepted step. ``subspaces``
+    (orthonormal bases (n, b_g) of complementary subspaces, e.g. the two mirror parities of Γ, each
+    v_p lying in one of them) lets both run on the (b_g, P_g) coordinate blocks, half the work for two
+    parities. The implicit weight Q(h) = (S − M_F⁻¹) − V diag(c(h)) Vᵀ is an n × n matrix formed per
+    step size from its power series in h (coefficients V diag(a_m) Vᵀ, precomputed once), so the
+    residual's Q @ g costs n²; beyond the series' range (|r| h > 2) it is applied in low-rank form.
     """
 
-    def __init__(self, poles, vectors, zeta: float, far_mass_inverse, stabilization: float = 0.0):
+    #: terms of the power series of Q(h) in h, and its range: |r_p| h ≤ SERIES_RANGE for every root,
+    #: where the truncation is below (2^22/24!) ≈ 7e-18 of the leading term
+    SERIES_TERMS = 22
+    SERIES_RANGE = 2.0
+
+    def __init__(self, poles, vectors, zeta: float, far_mass_inverse, stabilization: float = 0.0,
+                 subspaces=None):
         lam = np.asarray(poles, dtype=float)
         V = np.asarray(vectors, dtype=float)
         if lam.ndim != 1 or V.ndim != 2 or V.shape[1] != len(lam):
@@ -380,21 +394,29 @@ class ModalConvolution:
         if (lam <= 0).any():
             raise ValueError("modal poles must be > 0 (a pole at 0 is a rigid far field)")
         self.lam, self.V, self.zeta = lam, V, float(zeta)
-        disc = np.sqrt((zeta * lam) ** 2 - lam + 0j)
-        self.r = np.stack([-zeta * lam + disc, -zeta * lam - disc])          # (2, P)
-        gap = self.r[0] - self.r[1]
-        if (np.abs(gap) < 1e-12 * np.abs(self.r[0])).any():
-            raise ValueError("a critically damped modal component (repeated root) is not supported")
-        self.c = np.stack([1 / gap, -1 / gap])
-        self._kappa_H = 2 * zeta * lam * self.r + lam                          # 2ζλ r_j + λ, (2, P)
-        self._last_step = (None, None)
-        self.stabilization = stabilization
-        self.correction = V @ V.T - np.asarray(far_mass_inverse)            # S − M_F⁻¹
         self.n = V.shape[0]
-        self._xi = np.zeros((2, len(lam)), dtype=complex)
+        disc = np.sqrt((zeta * lam) ** 2 - lam + 0j)
+        r1, r2 = -zeta * lam + disc, -zeta * lam - disc
+        if (np.abs(r1 - r2) < 1e-12 * np.abs(r1)).any():
+            raise ValueError("a critically damped modal component (repeated root) is not supported")
+        # The modes: one per underdamped component (weight 2, for ξ_1 + ξ̄_1), two per overdamped one.
+        is_over = zeta * zeta * lam > 1.0
+        over = np.flatnonzero(is_over)
+        self._comp = np.concatenate([np.arange(len(lam)), over])
+        self._weight = np.concatenate([np.where(is_over, 1.0, 2.0), np.ones(len(over))])
+        self.r = np.concatenate([r1, r2[over]])
+        self.c = np.concatenate([1 / (r1 - r2), -1 / (r1 - r2)[over]])
+        self._overdamped = len(over) > 0
+        self._kappa_H = 2 * zeta * lam[self._comp] * self.r + lam[self._comp]     # 2ζλ r + λ
+        self._blocks = _coordinate_blocks(V, subspaces)
+        self.correction = V @ V.T - np.asarray(far_mass_inverse)                  # S − M_F⁻¹
+        self._radius = float(np.abs(self.r).max())
+        self._last_step = (None, None)
+        self._xi = np.zeros(len(self.r), dtype=complex)
         self._t = None
         self._f = np.zeros(len(lam))
         self._cache = (None, None, None)
+        self.stabilization = stabilization
 
     @property
     def times(self):
@@ -409,8 +431,40 @@ class ModalConvolution:
         self._alpha = alpha = _check_stabilization(alpha)
         # H + 2α β̇*g + α² β*g = (S − M_F⁻¹) g − Σ_p v_p Σ_j κ_j ξ_j, as β̇*g = Σ v_p ż_p and β*g = Σ v_p z_p.
         self.kappa = self._kappa_H - 2 * alpha * self.r - alpha**2
+        self._series = None
+        self._q = (None, None)
         self._cache = (None, None, None)
 
+    # --- products with V = [V_1, V_2, …] (coordinate blocks) ------------------------------------
+    def _v_times(self, y):
+        """V @ y for y per component."""
+        if self._blocks is None:
+            return self.V @ y
+        return sum(C @ (W @ y[cols]) for C, W, cols in self._blocks)
+
+    def _vt_times(self, g):
+        """Vᵀ g, per component."""
+        if self._blocks is None:
+            return self.V.T @ g
+        out = np.empty(len(self.lam))
+        for C, W, cols in self._blocks:
+            out[cols] = W.T @ (C.T @ g)
+        return out
+
+    def _per_component(self, x):
+        """Σ over the modes of each component of weight · Re x."""
+        y = self._weight * x.real
+        if self._overdamped:
+            return np.bincount(self._comp, weights=y, minlength=len(self.lam))
+        return y
+
+    def _gram(self, a):
+        """V diag(a) Vᵀ (n × n) for a per component."""
+        if self._blocks is None:
+            return (self.V * a) @ self.V.T
+        return sum(C @ ((W * a[cols]) @ W.T) @ C.T for C, W, cols in self._blocks)
+
+    # --- the step ---------------------------------------------------------------------------------
     def _step(self, h):
         # A trial time is usually accepted as it was tried: keep the last step's factors.
         if self._last_step[0] != h:
@@ -419,16 +473,33 @@ class ModalConvolution:
             self._last_step = (h, (e, ch * (p1 - p2), ch * p2))                # ξ ← e ξ + A f0 + B f1
         return self._last_step[1]
 
+    def _weight_matrix(self, h):
+        """Q(h) as an n × n matrix from its power series in h: c_p(h) = Σ_m h^{m+1} a_{m,p}."""
+        if self._q[0] == h:
+            return self._q[1]
+        if self._series is None:
+            # a_m = Σ_modes weight · Re(κ c r^m) / (m + 2)!, from B = c h φ2(r h) = c h Σ_m (r h)^m / (m + 2)!
+            terms, power, fact = [], self.kappa * self.c, 2.0
+            for m in range(self.SERIES_TERMS):
+                terms.append(self._gram(self._per_component(power) / fact))
+                power = power * self.r
+                fact *= m + 3
+            self._series = np.array(terms)
+        Q = self.correction - np.tensordot(h ** np.arange(1, self.SERIES_TERMS + 1), self._series, axes=1)
+        self._q = (h, Q)
+        return Q
+
     def accept(self, t: float, g) -> None:
         """Advance every oscillator exactly to the accepted time t with g linear since the last one."""
-        f = self.V.T @ np.asarray(g, dtype=float)
+        f = self._vt_times(np.asarray(g, dtype=float))
         if self._t is not None:
             h = t - self._t
             if h < -1e-14:
                 raise ValueError(f"history time {t} precedes the last accepted time {self._t}")
             if h > 1e-14:
                 e, A, B = self._step(h)
-                self._xi = e * self._xi + A * self._f + B * f
+                comp = self._comp
+                self._xi = e * self._xi + A * self._f[comp] + B * f[comp]
         self._t, self._f = float(t), f
         self._cache = (None, None, None)
 
@@ -443,15 +514,39 @@ class ModalConvolution:
             raise ValueError(f"trial time {t} precedes the last accepted time {self._t}")
         if h > 1e-14:
             e, A, B = self._step(h)
-            y_known = np.real(np.sum(self.kappa * (e * self._xi + A * self._f), axis=0))
-            coef = np.real(np.sum(self.kappa * B, axis=0))
+            y_known = self._per_component(self.kappa * (e * self._xi + A * self._f[self._comp]))
+            if self._radius * h <= self.SERIES_RANGE:
+                Q = self._weight_matrix(h)
+            else:
+                Q = _LowRankUpdate(self.correction, self.V, self._per_component(self.kappa * B))
         else:
-            y_known = np.real(np.sum(self.kappa * self._xi, axis=0))
-            coef = np.zeros_like(self.lam)
-        known = -self.V @ y_known
-        Q = _LowRankUpdate(self.correction, self.V, coef)
+            y_known = self._per_component(self.kappa * self._xi)
+            Q = self.correction
+        known = -self._v_times(y_known)
         self._cache = (t, known, Q)
         return known, Q
+
+
+def _coordinate_blocks(V, subspaces):
+    """[(C_g, W_g, cols_g)] with V[:, cols_g] = C_g W_g, from orthonormal bases C_g of complementary
+    subspaces holding every column of V; None without ``subspaces``."""
+    if subspaces is None:
+        return None
+    bases = [np.asarray(C, dtype=float) for C in subspaces]
+    coords = [C.T @ V for C in bases]
+    norms = np.array([np.linalg.norm(W, axis=0) for W in coords])
+    owner = norms.argmax(axis=0)
+    blocks = []
+    for g, (C, W) in enumerate(zip(bases, coords)):
+        cols = np.flatnonzero(owner == g)
+        blocks.append((C, np.ascontiguousarray(W[:, cols]), cols))
+    scale = np.abs(V).max()
+    rebuilt = np.zeros_like(V)
+    for C, W, cols in blocks:
+        rebuilt[:, cols] = C @ W
+    if np.abs(rebuilt - V).max() > 1e-12 * scale:
+        raise ValueError("subspaces: some modal vectors do not lie in one of the given subspaces")
+    return blocks
 
 
 @dataclass(frozen=True, eq=False)

@@ -511,7 +511,9 @@ class ModalFit:
         """The recursive history convolution :class:`~hexbem.convolution.ModalConvolution` of this fit."""
         from .convolution import ModalConvolution
 
-        conv = ModalConvolution(self.poles, self.vectors, self.zeta, np.diag(inverse_far_mass(self.N)))
+        # Every residue vector lies in one mirror parity: the products with V run on the two parity blocks.
+        conv = ModalConvolution(self.poles, self.vectors, self.zeta, np.diag(inverse_far_mass(self.N)),
+                                subspaces=parity_bases(self.N))
         if stabilization:
             conv.stabilization = stabilization
         return conv

@@ -211,19 +211,21 @@ def test_recursive_modal_far_field_equals_direct_and_lattice(tmp_path, nonlinear
     assert energy_balance(rec) < 1e-7
 
 
-@pytest.mark.parametrize("alpha", [0.0, 1.0])
-def test_modal_convolution_matches_history_convolution(alpha):
+@pytest.mark.parametrize("alpha, zeta", [(0.0, 0.2), (1.0, 0.2), (1.0, 0.9)])
+def test_modal_convolution_matches_history_convolution(alpha, zeta):
     # Same far field, two representations: for a random smooth g(t) sampled at irregular accepted times,
     # H(t) from the modal recursion equals the product-integrated sampled-kernel H(t). The sampled kernel's
-    # cubic-Hermite interpolation at dt = 0.005 limits the agreement to ~1e-9 relative.
+    # cubic-Hermite interpolation at dt = 0.005 limits the agreement to ~1e-9 relative. At ζ = 0.9 the
+    # modes with λ > 1/ζ² are overdamped (two real roots each, the rest carried by one complex root).
     from hexbem.convolution import ModalConvolution
     from hexbem.farfield import finite_far_field_modes
     from hexbem.lattice import build_lattice
 
     lam, V = finite_far_field_modes(2, 4)
+    assert (zeta * zeta * lam > 1).any() == (zeta > 0.5)
     mf = np.repeat(build_lattice(2).far_mass_gamma, 2)
-    modal = ModalConvolution(lam, V, 0.2, np.diag(1 / mf), stabilization=alpha)
-    direct = HistoryConvolution(finite_far_field_kernel(2, 4, 0.2, 0.005, 3.0), stabilization=alpha)
+    modal = ModalConvolution(lam, V, zeta, np.diag(1 / mf), stabilization=alpha)
+    direct = HistoryConvolution(finite_far_field_kernel(2, 4, zeta, 0.005, 3.0), stabilization=alpha)
     rng = np.random.default_rng(3)
     a, w = rng.standard_normal((2, V.shape[0])), rng.uniform(0.5, 2.0, V.shape[0])
     g = lambda t: a[0] * np.sin(w * t) + a[1] * t * t
@@ -237,6 +239,43 @@ def test_modal_convolution_matches_history_convolution(alpha):
         return known + Q @ g(t)
 
     assert np.abs(H(modal) - H(direct)).max() < 1e-8 * np.abs(H(direct)).max()
+
+
+def test_modal_weight_series_and_parity_blocks():
+    # The implicit weight Q(h) from its power series in h against the same weight from the closed-form φ2
+    # in low-rank form (the closed form loses ~1e-16/|r h| to cancellation, hence 1e-11 at h ≥ 1e-4), and
+    # the products with V on the two mirror-parity blocks against the plain products (rounding only).
+    from hexbem.convolution import ModalConvolution, _LowRankUpdate
+    from hexbem.modal import inverse_far_mass, modal_fit, parity_bases
+
+    fit = modal_fit(2, 0.2, t_window=10.0)
+    minv = np.diag(inverse_far_mass(2))
+    plain = ModalConvolution(fit.poles, fit.vectors, 0.2, minv, stabilization=1.0)
+    blocks = ModalConvolution(fit.poles, fit.vectors, 0.2, minv, stabilization=1.0, subspaces=parity_bases(2))
+    assert blocks._blocks is not None and plain._blocks is None
+    assert sorted(len(cols) for _, _, cols in blocks._blocks) == [len(fit.poles) // 2] * 2
+    radius = np.abs(plain.r).max()
+    for h in (1e-4, 1e-2, 0.3, 1.0, plain.SERIES_RANGE / radius):
+        _, _, B = plain._step(h)
+        low_rank = _LowRankUpdate(plain.correction, plain.V, plain._per_component(plain.kappa * B)).toarray()
+        series = blocks._weight_matrix(h)
+        assert np.abs(series - low_rank).max() <= 1e-11 * np.abs(low_rank).max(), h
+    rng = np.random.default_rng(1)
+    y, g = rng.standard_normal(len(fit.poles)), rng.standard_normal(fit.vectors.shape[0])
+    np.testing.assert_allclose(blocks._v_times(y), fit.vectors @ y, rtol=0, atol=1e-13 * np.abs(fit.vectors @ y).max())
+    np.testing.assert_allclose(blocks._vt_times(g), fit.vectors.T @ g, rtol=0,
+                               atol=1e-13 * np.abs(fit.vectors.T @ g).max())
+    # A whole history: both give the same H to rounding, also past the series' range (low-rank there).
+    for conv in (plain, blocks):
+        conv.accept(0.0, np.zeros(len(g)))
+        for t in (0.1, 0.35, 1.0, 2.5, 6.0):
+            conv.accept(t, np.sin(t) * g)
+    for t in (6.2, 6.0 + 3 * plain.SERIES_RANGE / radius):
+        (k1, Q1), (k2, Q2) = plain.split(t), blocks.split(t)
+        h1, h2 = k1 + Q1 @ g, k2 + Q2 @ g
+        assert np.abs(h1 - h2).max() <= 1e-11 * np.abs(h1).max()
+    with pytest.raises(ValueError, match="do not lie in one of the given subspaces"):
+        ModalConvolution(fit.poles, fit.vectors, 0.2, minv, subspaces=[np.eye(len(g))[:, :7], np.eye(len(g))[:, 7:]])
 
 
 def test_phi_functions_against_mpmath():

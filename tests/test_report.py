@@ -310,7 +310,9 @@ def test_code_change_invalidates(tmp_path, counted, monkeypatch):
     plan.nonlinear_cases = {k: v for k, v in plan.nonlinear_cases.items() if k[1] == "1 MN"}
     R.validate(out=tmp_path, plan=plan, progress=False)
     n = len(counted)
-    assert n == 6     # linear bem (direct and recursive) and fixed, nonlinear N = 2 and 3, nonlinear fixed
+    # linear bem (direct and recursive) and fixed, nonlinear N = 2 and 3, nonlinear fixed, and the confined
+    # pair's N = 3 (direct) and N = 2, N = 3 (recursive)
+    assert n == 9
     R.validate(out=tmp_path, plan=plan, progress=False)
     assert len(counted) == n
     monkeypatch.setattr(R, "code_version", lambda *roots: "src-changed")
