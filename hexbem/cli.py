@@ -81,10 +81,29 @@ def _plot_lattice(args) -> int:
     return 0
 
 
-def _progress_bar(desc, total, unit, quiet):
-    from tqdm import tqdm
+class _FarFieldProgress:
+    """Progress of a far field's one-off computation: ``(done, total[, unit])`` from :mod:`hexbem.kernel`
+    (s-nodes) or :mod:`hexbem.modal` (Lanczos blocks, then eigen-solves); one bar per unit, in turn."""
 
-    return tqdm(total=total, unit=unit, disable=quiet, desc=desc)
+    def __init__(self, case, quiet: bool):
+        self.modal = case.boundary.kernel == "recursive" and case.boundary.far_field == "half-plane"
+        self.desc = f"{'modal fit' if self.modal else 'kernel'} N = {case.lattice.N}"
+        self.quiet = quiet
+        self.bar = None
+
+    def __call__(self, done, total, unit=None):
+        from tqdm import tqdm
+
+        unit = unit or ("Lanczos block" if self.modal else "s-node")
+        if self.bar is None or self.bar.unit != unit:
+            self.close()
+            self.bar = tqdm(total=total, unit=unit, disable=self.quiet, desc=self.desc)
+        self.bar.total = total   # refinement of a window adds nodes, growth of a fit adds blocks
+        self.bar.update(done - self.bar.n)
+
+    def close(self):
+        if self.bar is not None:
+            self.bar.close()
 
 
 def _kernel(args) -> int:
@@ -96,15 +115,7 @@ def _kernel(args) -> int:
                         f"(kind = {case.boundary.kind!r}, far_field = {case.boundary.far_field!r}); "
                         "hexbem kernel computes the half-plane compliance kernel or modal fit")
     modal = case.boundary.kernel == "recursive"
-    bars = []
-
-    def progress(done, total):
-        if not bars:
-            label, unit = ("modal fit", "Lanczos block") if modal else ("kernel", "s-node")
-            bars.append(_progress_bar(f"{label} N = {case.lattice.N}", total, unit, args.quiet))
-        bars[0].total = total   # refinement of a window adds nodes
-        bars[0].update(done - bars[0].n)
-
+    progress = _FarFieldProgress(case, args.quiet)
     start = time.perf_counter()
     try:
         if modal:
@@ -119,8 +130,7 @@ def _kernel(args) -> int:
         print(f"hexbem: error: {exc}", file=sys.stderr)
         return 1
     finally:
-        for bar in bars:
-            bar.close()
+        progress.close()
     wall = time.perf_counter() - start
     if modal:
         print(f"modal fit N = {case.lattice.N}, ζ = {case.medium.damping_ratio:g}: {len(result.poles)} damped "
@@ -156,15 +166,7 @@ def _run(args) -> int:
         bars[0].update(t - bars[0].n)
         bars[0].set_postfix_str(f"{n_events} events", refresh=False)
 
-    kernel_bars = []
-
-    def kernel_progress(done, total):
-        if not kernel_bars:
-            modal = case.boundary.kernel == "recursive" and case.boundary.far_field == "half-plane"
-            label, unit = (("modal fit", "Lanczos block") if modal else ("kernel", "s-node"))
-            kernel_bars.append(_progress_bar(f"{label} N = {case.lattice.N}", total, unit, args.quiet))
-        kernel_bars[0].total = total
-        kernel_bars[0].update(done - kernel_bars[0].n)
+    kernel_progress = _FarFieldProgress(case, args.quiet)
 
     try:
         ds, hist = simulate(case, t_end=t_end, progress=progress, kernel_progress=kernel_progress)
@@ -175,7 +177,8 @@ def _run(args) -> int:
         print(f"hexbem: error: {exc}", file=sys.stderr)
         return 1
     finally:
-        for bar in kernel_bars + bars:
+        kernel_progress.close()
+        for bar in bars:
             bar.close()
     write_dataset(ds, out)
     if not hist.complete:

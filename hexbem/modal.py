@@ -544,7 +544,9 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     ``max_growth`` times (with ``blocks`` given: exactly that many, no growth). If the estimate still
     exceeds ``tol`` the result has ``reached`` False (this function does not refuse,
     :func:`modal_fit_for_case` does). ``progress(done, total)`` is called per Lanczos block
-    (total = 2·blocks; not called when the recurrence is already in memory).
+    (total = 2·blocks; not called when the recurrence is already in memory), then
+    ``progress(done, total, "eigen-solve")`` per eigen-decomposition of one parity's block Jacobi
+    matrix (two per quadrature, at k and k − Δ blocks: most of the fit's time for large N and windows).
 
     Returns a :class:`ModalFit` (dimensionless; Eqs. 7–8 and 44–46; CONVENTIONS §4).
     """
@@ -557,6 +559,7 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     t = dt_check * np.arange(1, int(math.ceil(t_window / dt_check - 1e-9)) + 1)
     timing = {"eigh": 0.0, "estimate": 0.0}
     cache = {}
+    solves = {"done": 0, "total": 2 * len(coeffs)}
 
     def quads(kk):
         nonlocal coeffs
@@ -564,7 +567,13 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
             if kk > coeffs[0].blocks:
                 coeffs = lanczos_coefficients(N, min(budget, kk + BLOCK_DELTA), progress)
             a = _time.perf_counter()
-            cache[kk] = tuple(_parity_quadrature(c, kk) for c in coeffs)
+            out = []
+            for c in coeffs:
+                out.append(_parity_quadrature(c, kk))
+                solves["done"] += 1
+                if progress is not None:
+                    progress(solves["done"], max(solves["total"], solves["done"]), "eigen-solve")
+            cache[kk] = tuple(out)
             timing["eigh"] += _time.perf_counter() - a
         return cache[kk]
 
@@ -579,6 +588,7 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
             break
         cache.pop(k - BLOCK_DELTA, None)
         k += BLOCK_DELTA
+        solves["total"] += len(coeffs)    # the next quadrature (k − Δ is the current one, cached)
     lam, V = _assemble(coeffs, fine)
     lam_c, V_c = _assemble(coeffs, coarse)
     s_check = check_points(zeta, t_window)

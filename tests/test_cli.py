@@ -46,3 +46,17 @@ def test_bad_cli_argument():
                           capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr.strip().endswith("no such case file or directory")
     assert "Traceback" not in proc.stderr
+
+
+def test_modal_fit_shows_each_phase(tmp_path):
+    # The fit's progress names its phases: the Lanczos blocks, then the eigen-solves (two parities at k and
+    # k − Δ blocks: 4 solves), which take most of its time for large N and long windows.
+    d = tmp_path / "case"
+    d.mkdir()
+    (d / "case.toml").write_text('[lattice]\nN = 1\n[time]\nend = 8.0\n[boundary]\nkernel = "recursive"\n'
+                                 '[output]\nreceivers = [[0, 0]]\n')
+    proc = subprocess.run([sys.executable, "-m", "hexbem.cli", "kernel", str(d)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "Lanczos block" in proc.stderr and "4/4 [" in proc.stderr and "eigen-solve" in proc.stderr
+    assert proc.stderr.index("Lanczos block") < proc.stderr.index("eigen-solve")
+    assert "damped oscillators" in proc.stdout
