@@ -64,7 +64,9 @@ def _info(args) -> int:
     if nl.enabled:
         lines.append(f"nonlinearity    F_cr = {nl.friction_ratio:g} F̂, d_min = {nl.lock_distance:g} d0, "
                      f"K_l = {nl.lock_stiffness_ratio:g} K_e, C_f = {nl.bingham_damping_ratio:g} C_e, "
-                     f"{nl.geometry} geometry")
+                     f"{nl.geometry} geometry"
+                     + (f"; BKV elements and nonlinear geometry only inside N = {nl.radius} (linear beyond)"
+                        if nl.radius and nl.radius < case.lattice.N else ""))
     print("\n".join(lines))
     return 0
 

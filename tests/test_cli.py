@@ -20,6 +20,15 @@ def test_info_nonlinear_N12(capsys):
     assert "t_end = 100 = 111.8 ms" in out
 
 
+def test_info_shows_a_confined_nonlinearity(tmp_path, capsys):
+    d = tmp_path / "confined"
+    d.mkdir()
+    text = (CASES / "nonlinear-N12-2MN" / "case.toml").read_text()
+    (d / "case.toml").write_text(text.replace("enabled = true", "enabled = true\nradius = 8", 1))
+    assert main(["info", str(d)]) == 0
+    assert "BKV elements and nonlinear geometry only inside N = 8 (linear beyond)" in capsys.readouterr().out
+
+
 def test_info_linear_N8(capsys):
     assert main(["info", str(CASES / "linear-N8")]) == 0
     out = capsys.readouterr().out
