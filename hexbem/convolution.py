@@ -414,7 +414,7 @@ class ModalConvolution:
         self._last_step = (None, None)
         self._xi = np.zeros(len(self.r), dtype=complex)
         self._t = None
-        self._f = np.zeros(len(lam))
+        self._f = np.zeros(len(self.r))               # Vᵀ g at the last accepted time, per mode
         self._cache = (None, None, None)
         self.stabilization = stabilization
 
@@ -492,14 +492,15 @@ class ModalConvolution:
     def accept(self, t: float, g) -> None:
         """Advance every oscillator exactly to the accepted time t with g linear since the last one."""
         f = self._vt_times(np.asarray(g, dtype=float))
+        if self._overdamped:
+            f = f[self._comp]
         if self._t is not None:
             h = t - self._t
             if h < -1e-14:
                 raise ValueError(f"history time {t} precedes the last accepted time {self._t}")
             if h > 1e-14:
                 e, A, B = self._step(h)
-                comp = self._comp
-                self._xi = e * self._xi + A * self._f[comp] + B * f[comp]
+                self._xi = e * self._xi + A * self._f + B * f
         self._t, self._f = float(t), f
         self._cache = (None, None, None)
 
@@ -514,7 +515,7 @@ class ModalConvolution:
             raise ValueError(f"trial time {t} precedes the last accepted time {self._t}")
         if h > 1e-14:
             e, A, B = self._step(h)
-            y_known = self._per_component(self.kappa * (e * self._xi + A * self._f[self._comp]))
+            y_known = self._per_component(self.kappa * (e * self._xi + A * self._f))
             if self._radius * h <= self.SERIES_RANGE:
                 Q = self._weight_matrix(h)
             else:

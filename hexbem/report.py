@@ -1174,9 +1174,7 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                     o = _deep(_size_overrides(plan, data, N, t_end), plan.nonlinear_overrides,
                               {"nonlinearity": {"radius": plan.N_small}} if size == "large" else {},
                               _boundary_overrides(far_field, plan.fixed_N_nonlinear), {"boundary": {"kernel": kernel}})
-                    name = (f"nonlinear-N{N}-{amp.replace(' ', '')}-bem" if size == "small" and kernel == "direct"
-                            else f"nonlinear-N{N}-{amp.replace(' ', '')}{'-confined' if size == 'large' else ''}"
-                                 f"{tag}-bem")
+                    name = f"nonlinear-N{N}-{amp.replace(' ', '')}{'-confined' if size == 'large' else ''}{tag}-bem"
                     pair[size] = runner.run(_spec(name, source, _minimal(o, data),
                                                   f"nonlinear N = {N}, {amp}"
                                                   + (f", nonlinearity confined to N = {plan.N_small}"

@@ -52,19 +52,17 @@ def build_dae(case, N_total: int | None = None, kernel=None):
     zeta = case.medium.damping_ratio
     K_e, C_e = element_constants(lat, zeta)
     inside_p = geo.in_near_field(lat.mn, N)
-    gamma_N = np.zeros(lat.n_particles, bool)
-    gamma_N[[lat.index(*p) for p in geo.interface(N)]] = True
     inside = inside_p[lat.bonds].all(axis=1)
     nlspec = case.nonlinearity
     # Elements touching Γ are Kelvin–Voigt with frozen geometry: the bonds along Γ are shared half and
     # half with the linear far field, so only this keeps the coupled system the one the far field assumes.
     # ``radius`` < N confines BKV and nonlinear geometry further, to the near field of that dimension away
     # from its interface: then a case of dimension N and one of dimension ``radius`` are the same system.
+    # (The near field of dimension R ≤ N without its Γ lies inside that of N without its Γ.)
     R = nlspec.radius or N
     gamma_R = np.zeros(lat.n_particles, bool)
     gamma_R[[lat.index(*p) for p in geo.interface(R)]] = True
-    active = (inside & ~gamma_N[lat.bonds].any(axis=1)
-              & geo.in_near_field(lat.mn, R)[lat.bonds].all(axis=1) & ~gamma_R[lat.bonds].any(axis=1))
+    active = geo.in_near_field(lat.mn, R)[lat.bonds].all(axis=1) & ~gamma_R[lat.bonds].any(axis=1)
     nonlinear = active & nlspec.enabled
     geometric = active & (nlspec.geometry == "nonlinear")
     F_hat = case.load_amplitude
