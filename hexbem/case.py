@@ -6,8 +6,8 @@ optional and has the default shown in :func:`reference`):
 - ``[medium]`` density (kg/m³), youngs_modulus (Pa), spacing ℓ (m), thickness h (m), damping_ratio ζ.
 - ``[lattice]`` N, perturbation σ/ℓ, seed, match_N (perturb only inside that smaller lattice).
 - ``[nonlinearity]`` enabled, geometry ("nonlinear" | "linear"), radius (the dimension of the region
-  that holds BKV elements and nonlinear geometry, 0 = N), friction_ratio F_cr/F̂, lock_distance
-  d_min/d0, lock_stiffness_ratio K_l/K_e, bingham_damping_ratio C_f/C_e, hysteresis, and
+  that holds BKV elements and nonlinear geometry, 0 = N), friction_ratio F_cr/F̂, lock ("rigid" |
+  "spring", see :mod:`hexbem.rheology`), impact ("projection" | "complementarity", rigid lock only), lock_distance d_min/d0, lock_stiffness_ratio K_l/K_e (spring only), bingham_damping_ratio C_f/C_e, hysteresis, and
   ``[[nonlinearity.weak_clusters]]`` tables with factor and either center = [x, z] (ℓ) and radius (ℓ)
   or elements = [[m1, n1, m2, n2], …].
 - ``[load]`` particle = [m, n], direction = [x, z] (z into the medium), shape, amplitude (N),
@@ -15,7 +15,7 @@ optional and has the default shown in :func:`reference`):
 - ``[time]`` end and output_interval (dimensionless, units of 1/ω0).
 - ``[boundary]`` kind ("bem" | "fixed"), fixed_N, far_field ("half-plane" | "finite"), far_field_N,
   ilt ("talbot" | "dehoog"), kernel ("direct" | "recursive"), kernel_tolerance, kernel_dt, stabilization.
-- ``[solver]`` rtol, atol, max_events.
+- ``[solver]`` rtol, atol, max_events, energy_tolerance (the energy-balance residual that warns).
 - ``[output]`` receivers = [[m, n], …], variables.
 
 Every error names the file, the key and what is allowed; an unknown key gets the nearest valid
@@ -85,8 +85,13 @@ SCHEMA: dict[str, dict[str, Key]] = {
                       "as in the far field", "", 0, 200),
         "friction_ratio": Key(NUMBER, 0.4, "critical friction force F_cr / load amplitude F̂", "1", 0,
                               exclusive_minimum=True),
+        "lock": Key(str, "rigid", "lock rule: a rigid unilateral length constraint with an inelastic impact, or the "
+                    "paper's finite lock spring K_l anchored where each lock begins", "", choices=("rigid", "spring")),
+        "impact": Key(str, "projection", "rigid lock's inelastic impact: all locked elements held (the limit of "
+                      "their sequence of one-sided impacts), or one-sided impulses that release the locks they open",
+                      "", choices=("projection", "complementarity")),
         "lock_distance": Key(NUMBER, 0.9, "lock distance d_min / d0", "1", 0, 1.0, exclusive_minimum=True),
-        "lock_stiffness_ratio": Key(NUMBER, 5.0, "lock spring K_l / K_e", "1", 0, 1e3, exclusive_minimum=True),
+        "lock_stiffness_ratio": Key(NUMBER, 5.0, "lock spring K_l / K_e (lock = 'spring' only)", "1", 0, 1e3, exclusive_minimum=True),
         "bingham_damping_ratio": Key(NUMBER, 1.0, "Bingham dashpot C_f / C_e", "1", 0, 1e3),
         "hysteresis": Key(NUMBER, 1e-6, "relative offset of the stick-to-slip threshold after a switch", "1",
                           0, 1e-2),
@@ -125,9 +130,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                              "is fed back (0: none)", "ω0", 0, 10.0),
     },
     "solver": {
-        "rtol": Key(NUMBER, 1e-7, "IDA relative tolerance", "1", 0, 1e-2, exclusive_minimum=True),
-        "atol": Key(NUMBER, 1e-11, "IDA absolute tolerance", "dimensionless", 0, 1e-3, exclusive_minimum=True),
+        "rtol": Key(NUMBER, 1e-8, "IDA relative tolerance (1e-8 closes the energy balance of the shipped cases to "
+                    "<= 1e-6 of the input work)", "1", 0, 1e-2, exclusive_minimum=True),
+        "atol": Key(NUMBER, 1e-12, "IDA absolute tolerance", "dimensionless", 0, 1e-3, exclusive_minimum=True),
         "max_events": Key(int, 100000, "refuse to continue past this many state events", "", 1),
+        "energy_tolerance": Key(NUMBER, 1e-4, "warn when the energy-balance residual exceeds this fraction of the "
+                                "input work", "1", 0, 1.0, exclusive_minimum=True),
     },
     "output": {
         "receivers": Key(int, [[0, 0], [8, 4]], "particles whose histories are highlighted", "", kind="pairs"),
@@ -159,6 +167,8 @@ class NonlinearitySpec:
     enabled: bool
     geometry: str
     radius: int
+    lock: str
+    impact: str
     friction_ratio: float
     lock_distance: float
     lock_stiffness_ratio: float
@@ -201,6 +211,7 @@ class SolverSpec:
     rtol: float
     atol: float
     max_events: int
+    energy_tolerance: float = 1e-4
 
 
 @dataclass(frozen=True)
@@ -399,7 +410,8 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
         raise CaseError(f"{origin}: [boundary] far_field_N = {boundary.far_field_N} must be > the near field's "
                         f"N = {lat.N}")
     sv = v["solver"]
-    solver = SolverSpec(rtol=float(sv["rtol"]), atol=float(sv["atol"]), max_events=sv["max_events"])
+    solver = SolverSpec(rtol=float(sv["rtol"]), atol=float(sv["atol"]), max_events=sv["max_events"],
+                        energy_tolerance=float(sv["energy_tolerance"]))
     out = v["output"]
     for i, (m, n) in enumerate(out["receivers"]):
         try:

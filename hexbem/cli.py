@@ -1,7 +1,9 @@
 """Command-line interface: ``hexbem info CASE``, ``hexbem plot-lattice CASE``, ``hexbem run CASE``.
 
 Errors in case files and arguments are printed as one line, without a
-traceback, and give exit status 2.
+traceback, and give exit status 2. ``run`` prints the results file's ``energy_warning`` and
+``interpenetration_warning`` (:mod:`hexbem.diagnostics`) to stderr as ``hexbem: warning: …``, also
+with ``--quiet``; they do not change the exit status.
 """
 
 from __future__ import annotations
@@ -92,14 +94,17 @@ class _FarFieldProgress:
         self.desc = f"{'modal fit' if self.modal else 'kernel'} N = {case.lattice.N}"
         self.quiet = quiet
         self.bar = None
+        self.unit = None
 
     def __call__(self, done, total, unit=None):
         from tqdm import tqdm
 
         unit = unit or ("Lanczos block" if self.modal else "s-node")
-        if self.bar is None or self.bar.unit != unit:
+        # A disabled bar (--quiet) keeps no attributes of its own, so the unit is remembered here.
+        if self.bar is None or self.unit != unit:
             self.close()
             self.bar = tqdm(total=total, unit=unit, disable=self.quiet, desc=self.desc)
+            self.unit = unit
         self.bar.total = total   # refinement of a window adds nodes, growth of a fit adds blocks
         self.bar.update(done - self.bar.n)
 
@@ -183,6 +188,11 @@ def _run(args) -> int:
         for bar in bars:
             bar.close()
     write_dataset(ds, out)
+    # A warning says the run may not mean what it seems, so it is printed even with --quiet; the run itself
+    # succeeded (exit status 0 unless it stopped early).
+    for key in ("energy_warning", "interpenetration_warning"):
+        if key in ds.attrs:
+            print(f"hexbem: warning: {ds.attrs[key]}", file=sys.stderr)
     if not hist.complete:
         print(f"hexbem: run stopped: {hist.message}; wrote the {len(hist.time)} output times computed so far "
               f"to {out} (marked incomplete)", file=sys.stderr)
@@ -190,7 +200,8 @@ def _run(args) -> int:
     if not args.quiet:
         st = hist.stats
         print(f"wrote {out}: t = 0..{t_end:g}, {st['events']} events, energy-balance residual "
-              f"{ds.attrs['energy_balance_residual']:.2e}, {st['wall_time_s']:.1f} s wall")
+              f"{ds.attrs['energy_balance_residual']:.2e}, min area ratio {ds.attrs['min_area_ratio']:.3g}, "
+              f"min length ratio {ds.attrs.get('min_length_ratio', float('nan')):.3g}, {st['wall_time_s']:.1f} s wall")
     return 0
 
 
@@ -216,7 +227,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")
     p.add_argument("--out", help="netCDF path (default: CASE/results/CASE.nc)")
     p.add_argument("--t-end", type=float, help="end time, dimensionless (default: the case's time.end)")
-    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary (warnings are still printed)")
     p.set_defaults(func=_run)
     from .report import add_validate_parser
 

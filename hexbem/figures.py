@@ -82,6 +82,48 @@ def relative_difference(a, b, axis=0):
     return np.maximum(np.abs(a - b) / scale, FLOOR)
 
 
+def direction(u_z: float) -> str:
+    """The vertical sense of a displacement: z points into the medium, so u_z < 0 is "upwards" (towards the
+    free surface) and u_z > 0 "downwards".
+
+    >>> direction(-0.1), direction(0.14), direction(0.0)
+    ('upwards', 'downwards', 'not displaced vertically')
+    """
+    u_z = float(u_z)
+    return "upwards" if u_z < 0 else "downwards" if u_z > 0 else "not displaced vertically"
+
+
+def tail_mean(t, values, fraction: float = 0.1) -> np.ndarray:
+    """Mean of ``values`` (along axis 0) over the last ``fraction`` of the time span ``t[0]..t[-1]``: a
+    permanent offset keeps its sign there, an oscillation about zero averages out.
+
+    >>> t = np.linspace(0.0, 10.0, 101)
+    >>> float(tail_mean(t, np.where(t >= 9.0, 2.0, 0.0)))
+    2.0
+    """
+    t, values = np.asarray(t, float), np.asarray(values, float)
+    start = t[-1] - fraction * (t[-1] - t[0])
+    return values[t >= start - 1e-12 * max(1.0, abs(start))].mean(axis=0)
+
+
+def _length(v: float, metres_per_unit=None) -> str:
+    """A displacement in ℓ, and in mm when the length unit (the spacing ℓ in m) is known."""
+    s = f"{float(v):+.3g} ℓ"
+    return s + (f" ({float(v) * metres_per_unit * 1e3:+.3g} mm)" if metres_per_unit else "")
+
+
+def _met(value: float, target: float) -> str:
+    return "met" if np.isfinite(value) and value <= target else "**not met**"
+
+
+def _l2(a, b) -> float:
+    """‖a − b‖₂ / ‖b‖₂ over the rows finite in both."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    keep = np.isfinite(a).all(axis=-1) & np.isfinite(b).all(axis=-1) if a.ndim > 1 else np.isfinite(a + b)
+    den = np.linalg.norm(b[keep])
+    return float(np.linalg.norm((a - b)[keep]) / den) if den > 0 else float("nan")
+
+
 def _on_grid(t_ref, t, values):
     """``values`` (len(t), 2) on the times ``t_ref`` (exact match where the grids agree, else linear)."""
     t, values, t_ref = np.asarray(t), np.asarray(values), np.asarray(t_ref)
@@ -136,8 +178,9 @@ def fig7_laplace(omega, pulse, u_half, u_bkv, receiver=(0, 0), medium=None, N=No
                f"modulus). (b) The vertical Laplace-domain displacement of the loaded particle {tuple(receiver)}: "
                f"the half-plane's Green's displacement (solid) and the BKV near field closed by the boundary "
                f"equation (44) (dashed). Look for: the dashed curves lie on the solid ones, and (c) the relative "
-               f"difference stays at rounding level (≤ 1e-10; here max {worst:.1e}) over the whole band — the "
-               f"near field plus the far field is exactly the half-plane (CONVENTIONS §3).")
+               f"difference stays at rounding level (≤ 1e-10) over the whole band — the near field plus the far "
+               f"field is exactly the half-plane (CONVENTIONS §3). Here: max difference {worst:.1e}, target "
+               f"{_met(worst, 1e-10)}.")
     return Plot(fig, caption)
 
 
@@ -171,7 +214,8 @@ def fig8_laplace(omega, u_half, u_bkv, receiver=(8, 4), medium=None, N=None) -> 
     caption = (f"**Fig. 8.** Horizontal (a) and vertical (b) Laplace-domain displacement of particle "
                f"{tuple(receiver)} at s = iΩ: half-plane Green's displacement (solid) and BKV system with the "
                f"boundary (dashed). Look for: coincident curves and a difference (c) at rounding level "
-               f"(≤ 1e-10; here max {float(d.max()):.1e}) for both components.")
+               f"(≤ 1e-10) for both components. Here: max difference {float(d[:, 0].max()):.1e} (x), "
+               f"{float(d[:, 1].max()):.1e} (z), target {_met(float(d.max()), 1e-10)}.")
     return Plot(fig, caption)
 
 
@@ -200,12 +244,19 @@ def fig9_time(t, curves: dict, reference: str, receiver=(8, 4), medium=None, t_r
                      f"{tuple(receiver)}")
         _secondary_y(ax, sc and sc["length"] * 1e3, f"u_{comp} (mm)")
     c = axes[2, 0]
+    measured = []
     for i, (label, (ti, ui)) in enumerate(curves.items()):
         if label == reference:
             continue
-        d = relative_difference(_on_grid(t_ref, ti, ui), u_ref)
+        on_ref = _on_grid(t_ref, ti, ui)
+        d = relative_difference(on_ref, u_ref)
         end = (windows or {}).get(label)
         keep = np.ones(len(t_ref), bool) if end is None else np.asarray(t_ref) <= end
+        e = _l2(on_ref[keep], np.asarray(u_ref)[keep])
+        both = keep & np.isfinite(on_ref).all(axis=1)
+        t_to = float(np.asarray(t_ref)[both][-1]) if both.any() else float("nan")
+        measured.append(f"*{label}* against *{reference}*: relative L2 {e:.1e} over t ≤ {t_to:.1f} "
+                        f"({_met(e, 1e-4)})")
         for k, comp in enumerate("xz"):
             c.semilogy(np.asarray(t_ref)[keep], d[keep, k], color=colours[i % 4], ls=["-", "--"][k],
                        label=f"{comp}: |{label} − {reference}| / max|{reference}|")
@@ -227,18 +278,29 @@ def fig9_time(t, curves: dict, reference: str, receiver=(8, 4), medium=None, t_r
                + (f"; the vertical line (t = {t_reflect:.1f}) marks the first reflection from the fixed edge of the "
                   f"big lattice (and of a finite far field of the same size): a lattice with a fixed edge equals the "
                   f"half-plane only before it, and differences are drawn only where they are meaningful"
-                  if t_reflect is not None and np.isfinite(t_reflect) and t_reflect <= t_last else "") + ".")
+                  if t_reflect is not None and np.isfinite(t_reflect) and t_reflect <= t_last else "") + "."
+               + (" Here: " + "; ".join(measured) + "." if measured else ""))
     return Plot(fig, caption)
 
 
 # --- Figs. 11-12: N small against N large -----------------------------------------------------------
 
 def fig_nonlinear_receiver(small: dict, large: dict, receiver, N_small: int, N_large: int, medium=None,
-                           number: int = 11) -> Plot:
+                           number: int = 11, paper_sign: int | None = None) -> Plot:
     """Figs. 11–12: u_x and u_z at ``receiver`` for N_small (solid) and N_large (dashed) at each load
     amplitude, and the difference panel |u_small − u_large| / max|u_large| on the common times.
 
-    ``small`` and ``large`` map an amplitude label (e.g. "1 MN") to ``(t, values (len(t), 2))``.
+    ``small`` and ``large`` map an amplitude label (e.g. "1 MN") to ``(t, values (len(t), 2))``. The caption
+    gives, from these data, each curve's final (permanent) u_z, its mean over the last 10 % of the run
+    (:func:`tail_mean`) and the relative L2 difference of the two N per amplitude. ``paper_sign`` (−1 or +1)
+    is the sign of the permanent u_z the paper reports for this receiver (−1, upwards, for the loaded
+    particle in its Fig. 11b); with it, the caption says whether each curve agrees.
+
+    >>> t = np.linspace(0.0, 10.0, 11)
+    >>> u = np.stack([0 * t, -0.01 * t], axis=1)
+    >>> cap = fig_nonlinear_receiver({"1 MN": (t, u)}, {"1 MN": (t, u)}, (0, 0), 8, 12, paper_sign=-1).caption
+    >>> "1 MN, N = 8: final u_z = -0.1 ℓ, upwards" in cap, "agree with the paper" in cap
+    (True, True)
     """
     sc = _scales(medium)
     fig, axes = _new(3)
@@ -256,12 +318,16 @@ def fig_nonlinear_receiver(small: dict, large: dict, receiver, N_small: int, N_l
                      f"{tuple(receiver)}")
         _secondary_y(ax, sc and sc["length"] * 1e3, f"u_{comp} (mm)")
     c = axes[2, 0]
+    diffs = []
     for j, amp in enumerate(small):
         if amp not in large:
             continue
         (ta, ua), (tb, ub) = small[amp], large[amp]
         t_common, ia, ib = np.intersect1d(np.round(ta, 9), np.round(tb, 9), return_indices=True)
         d = relative_difference(np.asarray(ua)[ia], np.asarray(ub)[ib])
+        if len(t_common):
+            e = _l2(np.asarray(ua)[ia], np.asarray(ub)[ib])
+            diffs.append(f"{amp}: {e:.1e} over t ≤ {float(t_common[-1]):.1f} ({_met(e, 1e-3)})")
         for k, comp in enumerate("xz"):
             c.semilogy(t_common, d[:, k], color=NONLINEAR_STYLES[2 * j % 4]["color"], ls=["-", "--"][k],
                        label=f"{amp}, {comp}")
@@ -273,12 +339,34 @@ def fig_nonlinear_receiver(small: dict, large: dict, receiver, N_small: int, N_l
         ax.legend(fontsize=7, loc="best", ncol=2)
         ax.grid(alpha=0.3)
     _secondary_time(axes[0, 0], sc)
+    length = sc and sc["length"]
+    finals, verdicts = [], []
+    for amp in dict.fromkeys([*small, *large]):
+        for data, N in ((small, N_small), (large, N_large)):
+            if amp not in data:
+                continue
+            ti, ui = data[amp]
+            uz, mean = float(np.asarray(ui)[-1, 1]), float(tail_mean(ti, np.asarray(ui)[:, 1]))
+            finals.append(f"{amp}, N = {N}: final u_z = {_length(uz, length)}, {direction(uz)} "
+                          f"(t = {float(np.asarray(ti)[-1]):g}; mean over the last 10 % {_length(mean, length)})")
+            if paper_sign:
+                verdicts.append(np.sign(uz) == np.sign(paper_sign) and np.sign(mean) == np.sign(paper_sign))
     caption = (f"**Fig. {number}.** Nonlinear response of particle {tuple(receiver)}: horizontal (a) and vertical "
                f"(b) displacement for near fields N = {N_small} (solid) and N = {N_large} (dashed), matched "
-               f"lattices, at both load amplitudes. Look for: at the scale of the plot the N = {N_small} and "
-               f"N = {N_large} curves coincide (the boundary of the smaller lattice reflects nothing), the "
-               f"permanent offset after the pulse (nonlinear events), and (c) a difference far below the "
-               f"response (relative L2 target ≤ 1e-3).")
+               f"lattices, per load amplitude (z points into the medium: u_z < 0 is upwards). Look for: whether "
+               f"the N = {N_small} and N = {N_large} curves coincide (they do when the boundary of the smaller "
+               f"lattice reflects nothing and both models are the same system), the permanent offset after the "
+               f"pulse (nonlinear events), and (c) the difference against the relative L2 target ≤ 1e-3. "
+               f"Here: " + "; ".join(finals) + "."
+               + (" Relative L2 difference N = " f"{N_small} against N = {N_large}: " + "; ".join(diffs) + "."
+                  if diffs else ""))
+    if paper_sign:
+        sense = "negative (upwards)" if paper_sign < 0 else "positive (downwards)"
+        agree = ("all curves agree with the paper" if all(verdicts) else
+                 "no curve agrees with the paper" if not any(verdicts) else
+                 f"{sum(verdicts)} of {len(verdicts)} curves agree with the paper")
+        caption += (f" The paper reports a {sense} permanent u_z for this particle (Section 4.4, Fig. 11b): "
+                    f"{agree} (final value and last-10 % mean of that sign).")
     return Plot(fig, caption)
 
 
@@ -306,7 +394,18 @@ def fig13_deformed(panels: list, magnification: float | None = None, spacing=Non
     Each panel is a mapping with ``label``, ``position`` (P, 2) reference positions in ℓ, ``displacement``
     (P, 2) final displacements in ℓ, ``bonds`` (E, 2) particle indices and ``event_kind`` (E,) ints:
     0 none, 1 slip events only, 2 lock events only, 3 both (see :func:`hexbem.report.event_kinds`).
+    Optional: ``mn`` (P, 2) the particles' lattice indices, with ``load`` = (m, n) the loaded particle
+    (marked, and its final displacement stated in the caption against the paper's "upwards") and ``N`` the
+    near-field dimension (the caption counts event elements touching Γ); with ``mn`` in every panel the
+    caption says whether the same elements had events in all of them. ``spacing`` (m) gives mm.
     One magnification (default :func:`nice_magnification` of the largest displacement) serves all panels.
+
+    >>> panel = {"label": "A", "position": np.array([[0.0, 0.0], [1.0, 0.0]]), "mn": [[0, 0], [2, 0]],
+    ...          "displacement": np.array([[0.0, 0.1], [0.0, 0.0]]), "bonds": [[0, 1]], "event_kind": [2],
+    ...          "load": (0, 0)}
+    >>> cap = fig13_deformed([panel], spacing=0.2).caption
+    >>> "u_z = +0.1 ℓ (+20 mm), downwards" in cap, "does **not** agree" in cap, "no panel agrees" in cap
+    (True, True, True)
     """
     from matplotlib.collections import LineCollection
 
@@ -314,11 +413,13 @@ def fig13_deformed(panels: list, magnification: float | None = None, spacing=Non
         umax = max(float(np.abs(np.asarray(p["displacement"])).max()) for p in panels)
         magnification = nice_magnification(umax)
     fig, axes = _new(len(panels), 1, size=(10.0, 4.4))
+    facts, verdicts, event_sets = [], [], []
     for ax, p in zip(axes[:, 0], panels):
         X = np.asarray(p["position"], float)
-        Y = X + magnification * np.asarray(p["displacement"], float)
-        bonds = np.asarray(p["bonds"])
-        kind = np.asarray(p["event_kind"])
+        U = np.asarray(p["displacement"], float)
+        Y = X + magnification * U
+        bonds = np.asarray(p["bonds"], int).reshape(-1, 2)
+        kind = np.asarray(p["event_kind"], int)
         ax.add_collection(LineCollection(X[bonds], colors="0.8", linewidths=0.6, label="at rest"))
         ax.add_collection(LineCollection(Y[bonds][kind == 0], colors="0.25", linewidths=0.8,
                                          label=f"final, deformation × {magnification:g}"))
@@ -328,6 +429,35 @@ def fig13_deformed(panels: list, magnification: float | None = None, spacing=Non
                 ax.add_collection(LineCollection(Y[bonds][sel], colors=colour, linewidths=2.4,
                                                  label=f"{label} ({int(sel.sum())} elements)"))
         ax.plot(Y[:, 0], Y[:, 1], "o", ms=1.6, color="k")
+        counts = {code: int((kind == code).sum()) for code in EVENT_COLOURS}
+        n_ev = int((kind > 0).sum())
+        fact = (f"*{p['label']}*: {n_ev} element{'' if n_ev == 1 else 's'} with events ({counts[1]} slip only, "
+                f"{counts[2]} lock only, {counts[3]} both)")
+        mn = None if p.get("mn") is None else np.asarray(p["mn"], int).reshape(-1, 2)
+        if mn is not None:
+            event_sets.append(frozenset(tuple(sorted((tuple(mn[i]), tuple(mn[j]))))
+                                        for i, j in bonds[kind > 0].tolist()))
+            if p.get("N"):
+                from .geometry import interface
+
+                gamma = {tuple(q) for q in interface(int(p["N"]))}
+                on_gamma = np.array([tuple(q) in gamma for q in mn.tolist()], bool)
+                touching = int((on_gamma[bonds].any(axis=1) & (kind > 0)).sum()) if len(bonds) else 0
+                fact += f", {touching} of them touching Γ of N = {int(p['N'])}"
+        if mn is not None and p.get("load") is not None:
+            m, n = p["load"]
+            hit = np.flatnonzero((mn[:, 0] == m) & (mn[:, 1] == n))
+            if len(hit) == 1:
+                k = int(hit[0])
+                ux, uz = U[k]
+                sense = direction(uz)
+                ax.plot([Y[k, 0]], [Y[k, 1]], "*", ms=11, color="tab:orange", mec="k", zorder=5,
+                        label=f"loaded particle ({m}, {n}), u_z = {uz:+.3g} ℓ, {sense}")
+                verdicts.append(uz < 0)
+                fact += (f"; the loaded particle ({m}, {n}) ends at u_x = {_length(ux, spacing)}, "
+                         f"u_z = {_length(uz, spacing)}, {sense} — "
+                         + ("agrees with" if uz < 0 else "does **not** agree with") + " the paper (upwards)")
+        facts.append(fact + ".")
         ax.set_aspect("equal")
         ax.autoscale_view()
         ax.invert_yaxis()
@@ -337,27 +467,49 @@ def fig13_deformed(panels: list, magnification: float | None = None, spacing=Non
         ax.legend(fontsize=7, loc="lower left")
         if spacing:
             ax.secondary_xaxis("top", functions=(lambda v: v * spacing, lambda v: v / spacing)).set_xlabel("x (m)")
+    same = ""
+    if len(event_sets) == len(panels) > 1:
+        common = frozenset.intersection(*event_sets)
+        union = frozenset.union(*event_sets)
+        same = (" No element had events in any panel." if not union else
+                f" The same {len(common)} element{'' if len(common) == 1 else 's'} (by their particles' (m, n)) "
+                f"had events in every panel." if common == union else
+                f" The panels differ in which elements had events: {len(common)} in all, {len(union - common)} "
+                f"in only some.")
+    paper = ""
+    if verdicts:
+        paper = (" The paper (Section 4.4) has the loaded particle's permanent deformation directed upwards "
+                 "(negative u_z, z pointing into the medium): "
+                 + ("every panel agrees." if all(verdicts) else "no panel agrees." if not any(verdicts) else
+                    f"{sum(verdicts)} of {len(verdicts)} panels agree."))
     caption = (f"**Fig. 13.** The near fields at the end of the runs, deformation magnified × {magnification:g} "
-               f"(rest positions in light grey). Elements that had state events are coloured: blue slip only, "
-               f"red lock only, purple both. Look for: the events are confined to the elements at the loaded "
-               f"particle and in the weak cluster, far from Γ, and the same elements in both lattices; the "
-               f"loaded particle ends displaced upwards (towards the surface), as in the paper.")
+               f"(rest positions in light grey; the loaded particle marked with a star). Elements that had state "
+               f"events are coloured: blue slip only, red lock only, purple both. Look for: whether the events are "
+               f"confined to the elements at the loaded particle and in the weak cluster, away from Γ, and are "
+               f"the same elements in both lattices, and which way the loaded particle ends. Here: "
+               + " ".join(facts) + same + paper)
     return Plot(fig, caption)
 
 
 # --- Fig. 14: energies ------------------------------------------------------------------------------
 
-def fig14_energy(groups: dict, medium=None) -> Plot:
+def fig14_energy(groups: dict, medium=None, agree: float = 1e-3) -> Plot:
     """Fig. 14: total near-field energy (kinetic + stored) against time, and the energy-balance terms.
 
     ``groups`` maps an amplitude label to a list of ``(label, dataset)`` pairs (results Datasets with the
     energy variables of :mod:`hexbem.results`); the first of each list is drawn solid, the others dashed.
+    The caption states, from the data, each run's peak total energy (and when), its final value as a share
+    of the peak, its energy-balance residual (against the run's ``energy_tolerance`` attribute when present)
+    and until when the other runs' totals stay within ``agree`` × the peak of the first run's.
     """
     sc = _scales(medium)
     cols = len(groups)
     fig, axes = _new(2, cols, size=(5.2 * cols, 3.6))
+    facts = []
     for j, (amp, runs) in enumerate(groups.items()):
         top, bottom = axes[0, j], axes[1, j]
+        first = None
+        run_facts = []
         for i, (label, ds) in enumerate(runs):
             t = ds.time.values
             ls = "-" if i == 0 else "--"
@@ -371,8 +523,31 @@ def fig14_energy(groups: dict, medium=None) -> Plot:
                                          ("radiated through Γ", ds.energy_radiated.values, "tab:green")):
                 bottom.plot(t, values, ls=ls, color=colour, lw=1.3,
                             label=f"{name}, {label}" if i == 0 or name == "work input W" else None)
-            bottom.plot([], [], ls=ls, color="none",
-                        label=f"{label}: max|W − Σ| / max W = {np.abs(balance).max() / scale:.1e}")
+            residual = float(np.abs(balance).max() / scale)
+            bottom.plot([], [], ls=ls, color="none", label=f"{label}: max|W − Σ| / max W = {residual:.1e}")
+            k = int(np.argmax(total))
+            peak = float(total[k])
+            fact = (f"{label}: peak {peak:.3g} at t = {float(t[k]):.3g}, final {float(total[-1]):.3g} "
+                    f"({100 * float(total[-1]) / peak if peak else float('nan'):.1f} % of the peak) at "
+                    f"t = {float(t[-1]):g}, balance residual {residual:.1e}")
+            tol = ds.attrs.get("energy_tolerance")
+            if tol is not None:
+                fact += f" ({'within' if residual <= float(tol) else '**above**'} its tolerance {float(tol):g})"
+            if first is None:
+                first = (t, total, peak)
+            else:
+                t0, e0, p0 = first
+                tc, ia, ib = np.intersect1d(np.round(t0, 9), np.round(t, 9), return_indices=True)
+                off = np.abs(total[ib] - e0[ia]) > agree * (p0 or 1.0)
+                if len(tc) == 0:
+                    fact += "; no common times with the first run"
+                elif off.any():
+                    fact += (f"; equal to the first run's within {agree:g} of its peak until t = "
+                             f"{float(tc[np.argmax(off)]):.3g}")
+                else:
+                    fact += f"; equal to the first run's within {agree:g} of its peak over t ≤ {float(tc[-1]):g}"
+            run_facts.append(fact)
+        facts.append(f"{amp}: " + "; ".join(run_facts))
         top.set_title(f"({'ab'[j] if j < 2 else j}) total energy in the near field, {amp}")
         top.set_ylabel("(E_kin + E_stored) / (3 K_e ℓ²)")
         bottom.set_title(f"energy balance, {amp}")
@@ -388,7 +563,8 @@ def fig14_energy(groups: dict, medium=None) -> Plot:
                "wave front reaches the smaller lattice's Γ (t ≈ 16 in the paper for N = 8), the maximum at the end "
                "of the pulse, and the decay to zero (or to the energy locked in permanent deformation) as energy "
                "is dissipated or radiated. Bottom: the energy balance W = E_kin + E_stored + dissipated + "
-               "radiated; the legend gives its residual, which should be at the solver tolerance level.")
+               "radiated, with its residual max|W − Σ| / max W in the legend; it should be at the solver "
+               "tolerance level. Here (energies in units of 3 K_e ℓ²): " + ". ".join(facts) + ".")
     return Plot(fig, caption)
 
 
@@ -424,9 +600,17 @@ def fig_convergence(sweeps: list, target: float = 1e-4) -> Plot:
         ax.set_title(sw.get("title", sw["name"]))
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
+    defaults = []
+    for sw in sweeps:
+        if sw.get("default") is not None and sw["default"] in list(sw["values"]):
+            e = float(sw["errors"][list(sw["values"]).index(sw["default"])])
+            defaults.append(f"{sw['name']} = {sw['default']:g}: {e:.1e} ("
+                            + ("below the margin" if e <= target / 10 else "below the target only" if e <= target
+                               else "**above the target**") + ")")
     caption = ("**Convergence.** Linear time-domain relative L2 error (both receivers, x and z together) against "
                "each numerical parameter, the others held at their reference values; the current default is "
                "boxed and the wall time of each run is printed beside its point. Look for: the error falls with "
                "the parameter until it meets the floor set by the other parameters, and the default sits below "
-               f"the margin line ({target / 10:g}, a factor 10 under the target).")
+               f"the margin line ({target / 10:g}, a factor 10 under the target)."
+               + (" Here, at the defaults: " + "; ".join(defaults) + "." if defaults else ""))
     return Plot(fig, caption)

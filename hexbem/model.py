@@ -3,15 +3,22 @@
 This module holds the *equations* only; :mod:`hexbem.solver` drives IDA over them.
 
 Variables, in one fixed layout for every state (PRACTICE.md, re-initialisation):
-``y = [u (2F), v (2F), ε_B (B)]`` for the F particles that carry dofs, interleaved x, z, and the
-B nonlinear (BKV) elements. Residuals:
+``y = [u (2F), v (2F), ε_B (B), λ (B)]`` for the F particles that carry dofs, interleaved x, z, and
+the B nonlinear (BKV) elements. Residuals:
 
 - ``u̇ − v = 0``;
-- ``M v̇ + f_int(u, v, ε_B, ε̇_B) − f_ext(t) − f_Γ = 0`` with f_int the element forces (Eqs. 37–38,
-  with the erratum sin α for the lock term of Eq. 38) and f_Γ the far field's force on Γ (zero
-  here; :mod:`hexbem.solver` adds the boundary equation);
+- ``M v̇ + f_int(u, v, ε_B, ε̇_B, λ) − f_ext(t) − f_Γ = 0`` with f_int the element forces (Eqs. 37–38,
+  with the erratum sin α for the lock term of Eq. 38) and f_Γ the far field's force on Γ;
 - one row per BKV element from :func:`hexbem.rheology.epsB_residual` (Eq. 42 in slip, ε̇_B = 0
-  otherwise).
+  otherwise);
+- one row per BKV element for its contact force λ, an algebraic variable. In a rigid lock it is the
+  multiplier of the length constraint d = d_lock, imposed at acceleration level with drift feedback,
+  ``μ (ë + 2a ė + a² (d − d_lock)) = 0`` (μ the reduced mass of the two particles, a =
+  :data:`LOCK_STABILIZATION`), which keeps the DAE index 1 for IDA; otherwise ``λ = 0``.
+
+An inelastic collision (a rigid lock beginning while the particles approach) is a velocity jump,
+:meth:`LatticeDAE.impact`: the smallest change of the velocities in the mass metric that brings
+every locked element to ė = 0, with compressive impulses only.
 
 Geometry. With ``geometry = "nonlinear"`` the element directions and lengths come from the
 current positions x = X + u inside the residual (exact kinematics in IDA's Newton solve, rather
@@ -33,6 +40,22 @@ import scipy.sparse as sp
 from . import rheology as rh
 from .assembly import ELEMENT_STIFFNESS
 
+#: Rate a (in ω0) of the drift feedback in a rigid lock's constraint, ë + 2a ė + a² (d − d_lock) = 0:
+#: IDA solves it to its tolerance at every step, and the feedback returns what remains to d_lock.
+LOCK_STABILIZATION = 1.0
+
+#: Time step (in 1/ω0) of the forward difference that gives IDA the rate of the contact forces at a restart:
+#: small against the lattice's periods (≥ 2π/√(8/3)·… ≈ 4) and large against rounding.
+LAMBDA_RATE_STEP = 1e-7
+
+#: Impact laws of the rigid lock (:meth:`LatticeDAE.impact`).
+IMPACT_LAWS = ("projection", "complementarity")
+
+#: After a one-sided impact, a locked element with no impulse separates (is released) when its ė exceeds this
+#: fraction of the largest approach rate of the impact; below it, it stays locked and its contact force
+#: decides. Far above the drift a held lock's ė shows (IDA's tolerance), far below an impact's speeds.
+IMPACT_SEPARATION_TOLERANCE = 1e-6
+
 
 @dataclass(frozen=True, eq=False)
 class LatticeDAE:
@@ -49,6 +72,8 @@ class LatticeDAE:
     params : :class:`hexbem.rheology.ElementParams` of the nonlinear elements (length B).
     geometric : (E,) bool, elements with nonlinear geometry.
     load_particle, load_direction, pulse : the external force f_ext(t) = pulse(t) · direction.
+    hysteresis : the event functions' offset h (:mod:`hexbem.rheology`).
+    impact_law : the rigid lock's impact, one of :data:`IMPACT_LAWS` (:meth:`impact`).
     boundary : None (Γ fixed or absent), or a far field on Γ with attributes ``gamma`` (particle
         indices, all free), ``far_mass`` (per Γ particle) and ``history`` (a
         :class:`hexbem.convolution.HistoryConvolution`). The Γ momentum rows then read
@@ -70,8 +95,13 @@ class LatticeDAE:
     load_direction: np.ndarray
     pulse: object
     hysteresis: float = rh.DEFAULT_HYSTERESIS
+    impact_law: str = "projection"
     boundary: object = None
     _cache: dict = field(default_factory=dict, repr=False)   # sparsity pattern, last kinematics
+
+    def __post_init__(self):
+        if self.impact_law not in IMPACT_LAWS:
+            raise ValueError(f"impact_law must be one of {IMPACT_LAWS}, got {self.impact_law!r}")
 
     # ----------------------------------------------------------------- layout
     @property
@@ -87,8 +117,12 @@ class LatticeDAE:
         return np.flatnonzero(self.nonlinear)
 
     @property
+    def n_nonlinear(self) -> int:
+        return int(self.nonlinear.sum())
+
+    @property
     def size(self) -> int:
-        return 4 * self.n_free + int(self.nonlinear.sum())
+        return 4 * self.n_free + 2 * self.n_nonlinear
 
     @property
     def momentum_mass(self) -> np.ndarray:
@@ -102,7 +136,11 @@ class LatticeDAE:
     def split(self, y):
         """Views (u, v, ε_B) of a state vector; u and v have shape (F, 2)."""
         f2 = 2 * self.n_free
-        return y[:f2].reshape(-1, 2), y[f2:2 * f2].reshape(-1, 2), y[2 * f2:]
+        return y[:f2].reshape(-1, 2), y[f2:2 * f2].reshape(-1, 2), y[2 * f2:2 * f2 + self.n_nonlinear]
+
+    def contact_force(self, y):
+        """View of the contact forces λ (B,) of a state vector (zero outside a rigid lock)."""
+        return y[4 * self.n_free + self.n_nonlinear:]
 
     def full(self, a_free):
         """Scatter per-free-particle (F, 2) values into all P particles (fixed ones zero)."""
@@ -144,12 +182,13 @@ class LatticeDAE:
         edot = np.einsum("ek,ek->e", n, dv)
         return n, d, e, edot, dv
 
-    def element_forces(self, state, sigma, e, edot, d, epsB, epsBdot):
+    def element_forces(self, modes, e, edot, d, epsB, epsBdot, lam):
         """Axial force of every element (tension positive): KV for linear ones, BKV law for the others."""
         F = self.K_e * e + self.C_e * edot
         nl = self.nonlinear
         if nl.any():
-            F[nl] = rh.element_force(state, sigma, e[nl], edot[nl], epsB, epsBdot, d[nl], self.params)
+            F[nl] = rh.element_force(modes.state, modes.sigma, e[nl], edot[nl], epsB, epsBdot, d[nl], self.params,
+                                     d_lock=modes.d_lock, lam=lam)
         return F
 
     def internal_force(self, F, n):
@@ -171,20 +210,109 @@ class LatticeDAE:
         f[self.load_particle] = float(self.pulse.value(t)) * self.load_direction
         return f
 
+    # ----------------------------------------------------------------- the rigid lock
+    def _rigid_locked(self, modes):
+        """Mask (B,) of the elements held by a rigid lock."""
+        if not self.params.rigid:
+            return np.zeros(self.n_nonlinear, bool)
+        return modes.state == rh.LOCK
+
+    def _reduced_mass(self):
+        m = self.momentum_mass
+        i, j = self.bonds[self.nonlinear, 0], self.bonds[self.nonlinear, 1]
+        return m[i] * m[j] / (m[i] + m[j])
+
+    def _constraint_drift(self, n, d, edot, dv, modes):
+        """Per nonlinear element: the velocity term of ë (Δvᵀ(I − n nᵀ)Δv / d, geometric only) plus the
+        drift feedback 2a ė + a² (d − d_lock)."""
+        nl = self.nonlinear
+        a = LOCK_STABILIZATION
+        dvn = dv[nl]
+        along = np.einsum("ek,ek->e", n[nl], dvn)
+        curv = np.where(self.geometric[nl], (np.einsum("ek,ek->e", dvn, dvn) - along**2) / d[nl], 0.0)
+        return curv + 2 * a * edot[nl] + a * a * (d[nl] - modes.d_lock)
+
+    def _lock_operator(self, n, index):
+        """D (2F × L) sparse: column k maps element ``index[k]``'s force to the restoring nodal forces, so that
+        Dᵀ v is the elongation rate ė of those elements (−n on the first end's dofs, +n on the second's)."""
+        dof = self._dof_of_particle()
+        glob = self.nl_index[index]
+        rows, cols, vals = [], [], []
+        for b, sb in ((0, -1.0), (1, 1.0)):
+            db = dof[self.bonds[glob, b]]
+            ok = db >= 0
+            for q in (0, 1):
+                rows.append(2 * db[ok] + q)
+                cols.append(np.arange(len(index))[ok])
+                vals.append(sb * n[glob[ok], q])
+        return sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(2 * self.n_free, len(index)))
+
+    def impact(self, y, modes):
+        """The perfectly inelastic collision of the rigidly locked elements: the velocities after it.
+
+        Returns ``(y_after, energy_lost, released)``. The velocity jump is Δv = M⁻¹ D q with impulses q
+        (D as in :meth:`_lock_operator`, so Dᵀ v is ė), the smallest jump in the kinetic-energy metric
+        that brings the locked elements to ė⁺ = 0: the M-orthogonal projection of v onto their
+        constraints, min ‖M^-½ D q + M^½ v‖. The kinetic energy lost, ½ (v⁻ᵀ M v⁻ − v⁺ᵀ M v⁺) ≥ 0,
+        is the lock dissipation. With ``impact = "projection"`` (the default) every locked element is
+        held; with ``"complementarity"`` impulses only push (q ≥ 0, :func:`scipy.optimize.nnls`), and
+        locked elements that the impact opens (q = 0, ė⁺ > 0) are ``released`` (indices among the
+        nonlinear elements).
+
+        Why the projection: a particle pressed into the wedge of two locked bonds (the loaded particle
+        and its two lower neighbours) bounces between them under the one-sided law, each impact opening
+        the other bond: an inelastic rocking whose alternating projections converge to the projection
+        onto both constraints (von Neumann). Measured on ``cases/nonlinear-N8-2MN`` to t = 100: 1056
+        events (1000 of them this rocking, every 0.003–0.007 in t ∈ [2.5, 4]) with the one-sided law,
+        52 events in the same 20 elements with the projection, and the same permanent displacement of
+        (0, 0) to 1e-4 and the same smallest triangle (0.645). After the projection, a locked element
+        whose contact force turns tensile is released by its event, as any other.
+        """
+        locked = np.flatnonzero(self._rigid_locked(modes))
+        y = y.copy()
+        if locked.size == 0:
+            return y, 0.0, np.zeros(0, int)
+        u_f, v_f, _ = self.split(y)
+        n, d, e, edot, dv = self.kinematics(self.full(u_f), self.full(v_f))
+        m = np.repeat(self.momentum_mass[self.free], 2)
+        v = v_f.ravel().copy()
+        D = self._lock_operator(n, locked)
+        rows = np.unique(D.indices)            # only the dofs the locked elements touch
+        A = (sp.diags(1.0 / np.sqrt(m[rows])) @ D[rows]).toarray()
+        b = -np.sqrt(m[rows]) * v[rows]
+        if self.impact_law == "complementarity":
+            from scipy.optimize import nnls
+
+            q, _ = nnls(A, b)
+        else:
+            q = np.linalg.lstsq(A, b, rcond=None)[0]
+        v_new = v.copy()
+        v_new[rows] += (D[rows] @ q) / m[rows]
+        released = np.zeros(0, int)
+        if self.impact_law == "complementarity":
+            rate = D.T @ v_new
+            scale = max(float(np.abs(D.T @ v).max()), 1e-300)
+            released = locked[(q <= 0) & (rate > IMPACT_SEPARATION_TOLERANCE * scale)]
+        lost = 0.5 * float(np.sum(m[rows] * (v[rows] ** 2 - v_new[rows] ** 2)))
+        y[2 * self.n_free:4 * self.n_free] = v_new
+        return y, lost, released
+
     # ----------------------------------------------------------------- residual
-    def residual(self, t, y, yp, state, sigma, extra_force=None):
-        """F(t, y, ẏ) for the given element states; ``extra_force`` (F, 2) is added to f_ext on free dofs."""
+    def residual(self, t, y, yp, modes, extra_force=None):
+        """F(t, y, ẏ) for the given element modes; ``extra_force`` (F, 2) is added to f_ext on free dofs."""
         u_f, v_f, epsB = self.split(y)
         up_f, vp_f, epsBdot = self.split(yp)
+        lam = self.contact_force(y)
         u, v = self.full(u_f), self.full(v_f)
-        n, d, e, edot, _ = self.kinematics(u, v)
-        F = self.element_forces(state, sigma, e, edot, d, epsB, epsBdot)
+        n, d, e, edot, dv = self.kinematics(u, v)
+        F = self.element_forces(modes, e, edot, d, epsB, epsBdot, lam)
         f_int = self.internal_force(F, n)
         f = f_int - self.external_force(t)
         r_v = self.momentum_mass[self.free, None] * vp_f + f[self.free]
+        vp = self.full(vp_f)
         if self.boundary is not None:
             b = self.boundary
-            vp = self.full(vp_f)
             g = (self.mass[b.gamma, None] * vp[b.gamma] + f_int[b.gamma]).ravel()
             known, Q = b.history.split(t)
             alpha = b.history.stabilization
@@ -195,36 +323,44 @@ class LatticeDAE:
         if extra_force is not None:
             r_v = r_v - extra_force
         nl = self.nonlinear
-        r_e = rh.epsB_residual(state, sigma, e[nl], edot[nl], epsB, epsBdot, self.params)
-        return np.concatenate([(up_f - v_f).ravel(), r_v.ravel(), r_e])
+        r_e = rh.epsB_residual(modes.state, modes.sigma, e[nl], edot[nl], epsB, epsBdot, self.params)
+        r_l = lam.copy()
+        held = self._rigid_locked(modes)
+        if held.any():
+            i, j = self.bonds[nl, 0], self.bonds[nl, 1]
+            accel = np.einsum("ek,ek->e", n[nl], vp[j] - vp[i])
+            ddot = accel + self._constraint_drift(n, d, edot, dv, modes)
+            r_l = np.where(held, self._reduced_mass() * ddot, lam)
+        return np.concatenate([(up_f - v_f).ravel(), r_v.ravel(), r_e, r_l])
 
-    def interface_force(self, t, y, yp, state, sigma):
+    def interface_force(self, t, y, yp, modes):
         """g = M_Γ v̇_Γ + f_int,Γ (2nΓ,), the force of the far field on the near field's Γ particles."""
         b = self.boundary
         u_f, v_f, epsB = self.split(y)
         _, vp_f, epsBdot = self.split(yp)
         u, v, vp = self.full(u_f), self.full(v_f), self.full(vp_f)
         n, d, e, edot, _ = self.kinematics(u, v)
-        F = self.element_forces(state, sigma, e, edot, d, epsB, epsBdot)
+        F = self.element_forces(modes, e, edot, d, epsB, epsBdot, self.contact_force(y))
         f_int = self.internal_force(F, n)
         return (self.mass[b.gamma, None] * vp[b.gamma] + f_int[b.gamma]).ravel()
 
-    def radiated_power(self, t, y, yp, state, sigma) -> float:
+    def radiated_power(self, t, y, yp, modes) -> float:
         """Power flowing from the near field into the far field, −g · v_Γ (0 without a far field)."""
         if self.boundary is None:
             return 0.0
-        g = self.interface_force(t, y, yp, state, sigma)
+        g = self.interface_force(t, y, yp, modes)
         v = self.full(self.split(y)[1])
         return -float(g @ v[self.boundary.gamma].ravel())
 
     # ----------------------------------------------------------------- events
-    def events(self, t, y, yp, state, sigma):
+    def events(self, t, y, yp, modes):
         """Event values (B·3,) from the given t, y, ẏ (never from a cache; PRACTICE.md)."""
         u_f, v_f, epsB = self.split(y)
         n, d, e, edot, _ = self.kinematics(self.full(u_f), self.full(v_f))
         nl = self.nonlinear
-        return rh.event_values(state, sigma, e[nl], edot[nl], epsB, d[nl], self.params,
-                               hysteresis=self.hysteresis).ravel()
+        return rh.event_values(modes.state, modes.sigma, e[nl], edot[nl], epsB, d[nl], self.params,
+                               hysteresis=self.hysteresis, d_lock=modes.d_lock,
+                               lam=self.contact_force(y)).ravel()
 
     # ----------------------------------------------------------------- Jacobian
     def _dof_of_particle(self):
@@ -232,13 +368,14 @@ class LatticeDAE:
         dof[self.free] = np.arange(self.n_free)
         return dof
 
-    def _entries(self, t, y, yp, cj, state, sigma):
+    def _entries(self, t, y, yp, cj, modes):
         """COO (rows, cols, values) of ∂F/∂y + c_j ∂F/∂ẏ. Zeros are kept so the pattern is state-independent."""
-        Fn, B = self.n_free, int(self.nonlinear.sum())
-        oU, oV, oE = 0, 2 * Fn, 4 * Fn
+        Fn, B = self.n_free, self.n_nonlinear
+        oU, oV, oE, oL = 0, 2 * Fn, 4 * Fn, 4 * Fn + B
         dof = self._dof_of_particle()
         u_f, v_f, epsB = self.split(y)
-        _, _, epsBdot = self.split(yp)
+        _, vp_f, epsBdot = self.split(yp)
+        lam = self.contact_force(y)
         u, v = self.full(u_f), self.full(v_f)
         n, d, e, edot, dv = self.kinematics(u, v)
         nl = self.nonlinear
@@ -248,13 +385,15 @@ class LatticeDAE:
         Fed = self.C_e.copy()
         F_epsB = np.zeros(E)
         F_epsBd = np.zeros(E)
+        F_lam = np.zeros(E)
         if B:
-            fp = rh.force_partials(state, self.params)
+            fp = rh.force_partials(modes.state, self.params)
             Fe[nl] = fp.dF_de + fp.dF_dd
             Fed[nl] = fp.dF_dedot
             F_epsB[nl] = fp.dF_depsB
             F_epsBd[nl] = fp.dF_depsBdot
-        F = self.element_forces(state, sigma, e, edot, d, epsB, epsBdot)
+            F_lam[nl] = fp.dF_dlam
+        F = self.element_forces(modes, e, edot, d, epsB, epsBdot, lam)
         geo = self.geometric
         proj = np.eye(2)[None] - n[:, :, None] * n[:, None, :]           # I − n nᵀ
         inv_d = np.where(geo, 1.0 / d, 0.0)
@@ -284,9 +423,10 @@ class LatticeDAE:
                 okn = ra[nl] >= 0
                 k = np.arange(B)[okn]
                 for p in (0, 1):
-                    rows.append(oV + 2 * ra[nl][okn] + p)
-                    cols.append(oE + k)
+                    rows += [oV + 2 * ra[nl][okn] + p] * 2
+                    cols += [oE + k, oL + k]
                     vals.append(sa * (F_epsB[nl] + cj * F_epsBd[nl])[okn] * n[nl][okn, p])
+                    vals.append(sa * F_lam[nl][okn] * n[nl][okn, p])
         # Kinematic rows u̇ − v and the mass: c_j on u, −1 on v, c_j M on v̇.
         idx = np.arange(2 * Fn)
         rows += [oU + idx, oU + idx, oV + idx]
@@ -304,37 +444,50 @@ class LatticeDAE:
             rows += [oV + gdof, oV + gdof]
             cols += [oU + gdof, oV + gdof]
             vals += [alpha**2 * mf, 2 * alpha * mf]
-        # ε_B rows.
         if B:
-            rp = rh.residual_partials(state, self.params)
+            rp = rh.residual_partials(modes.state, self.params)
             k = np.arange(B)
             nn, pd = n[nl], pdv[nl]
+            # The contact-force rows: λ = 0, or μ (ë + 2a ė + a² (d − d_lock)) in a rigid lock, whose
+            # derivatives are taken to first order in the velocities (the curvature term's are left out).
+            held = self._rigid_locked(modes)
+            mu = np.where(held, self._reduced_mass(), 0.0)
+            a_s = LOCK_STABILIZATION
+            i, j = ends[nl, 0], ends[nl, 1]
+            vp = self.full(vp_f)
+            pdvp = np.einsum("eab,eb->ea", proj[nl], vp[j] - vp[i]) * inv_d[nl][:, None]
+            dl_du = mu[:, None] * (a_s * a_s * nn + 2 * a_s * pd + pdvp)
+            dl_dv = mu[:, None] * ((cj + 2 * a_s) * nn + 2 * pd)
             for b, sb in ((0, -1.0), (1, 1.0)):
                 cb = dof[ends[nl, b]]
                 ok = cb >= 0
                 for q in (0, 1):
+                    # ε_B rows.
                     rows.append(oE + k[ok])
                     cols.append(oU + 2 * cb[ok] + q)
                     vals.append(sb * (rp.dr_de * nn[:, q] + rp.dr_dedot * pd[:, q])[ok])
                     rows.append(oE + k[ok])
                     cols.append(oV + 2 * cb[ok] + q)
                     vals.append(sb * (rp.dr_dedot * nn[:, q])[ok])
-            rows.append(oE + k)
-            cols.append(oE + k)
-            vals.append(rp.dr_depsB + cj * rp.dr_depsBdot)
+                    # λ rows.
+                    rows += [oL + k[ok], oL + k[ok]]
+                    cols += [oU + 2 * cb[ok] + q, oV + 2 * cb[ok] + q]
+                    vals += [sb * dl_du[ok, q], sb * dl_dv[ok, q]]
+            rows += [oE + k, oL + k]
+            cols += [oE + k, oL + k]
+            vals += [rp.dr_depsB + cj * rp.dr_depsBdot, np.where(held, 0.0, 1.0)]
         return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
 
-    def jacobian(self, t, y, yp, cj, state, sigma) -> sp.csc_matrix:
+    def jacobian(self, t, y, yp, cj, modes) -> sp.csc_matrix:
         """The Jacobian as a CSC matrix (duplicates summed)."""
-        r, c, v = self._entries(t, y, yp, cj, state, sigma)
+        r, c, v = self._entries(t, y, yp, cj, modes)
         return sp.csc_matrix((v, (r, c)), shape=(self.size, self.size))
 
     def sparsity(self) -> sp.csc_matrix:
         """The state-independent sparsity pattern (ones), and a cached map from COO entries to CSC slots."""
         if "pattern" not in self._cache:
             y = np.zeros(self.size)
-            state = np.zeros(int(self.nonlinear.sum()), dtype=np.int8)
-            r, c, _ = self._entries(0.0, y, y, 1.0, state, np.zeros(len(state)))
+            r, c, _ = self._entries(0.0, y, y, 1.0, rh.Modes.initial(self.params))
             # Entries 1..nnz → CSC: the summed data tell which CSC slot every COO entry lands in.
             pat = sp.coo_matrix((np.ones(len(r)), (r, c)), shape=(self.size, self.size)).tocsc()
             pat.sum_duplicates()
@@ -345,10 +498,10 @@ class LatticeDAE:
             self._cache.update(pattern=pat, slot=slot, n_entries=len(r))
         return self._cache["pattern"]
 
-    def jacobian_values(self, t, y, yp, cj, state, sigma, out):
+    def jacobian_values(self, t, y, yp, cj, modes, out):
         """Fill ``out`` (the CSC data of :meth:`sparsity`) with the Jacobian at (t, y, ẏ)."""
         self.sparsity()
-        _, _, v = self._entries(t, y, yp, cj, state, sigma)
+        _, _, v = self._entries(t, y, yp, cj, modes)
         out[:] = np.bincount(self._cache["slot"], v, minlength=len(out))
 
     # ----------------------------------------------------------------- energy
@@ -359,18 +512,18 @@ class LatticeDAE:
         n, d, e, edot, _ = self.kinematics(u, v)
         return u, v, d, e, edot, epsB, epsBdot
 
-    def energy(self, y, yp, state):
-        """(kinetic, stored) energy at one instant: ½ Σ M v², ½ Σ K_e (e − ε_B)² plus locked springs."""
+    def energy(self, y, yp, modes):
+        """(kinetic, stored) energy at one instant: ½ Σ M v², ½ Σ K_e (e − ε_B)² plus spring locks."""
         u, v, d, e, edot, epsB, epsBdot = self._element_rates(y, yp)
         kinetic = 0.5 * float(np.sum(self.mass[:, None] * v * v))
         lin = ~self.nonlinear
         stored = 0.5 * float(np.sum(self.K_e[lin] * e[lin] ** 2))
         if self.nonlinear.any():
             nl = self.nonlinear
-            stored += float(np.sum(rh.stored_energy(state, e[nl], epsB, d[nl], self.params)))
+            stored += float(np.sum(rh.stored_energy(modes.state, e[nl], epsB, d[nl], self.params, modes.d_lock)))
         return kinetic, stored
 
-    def powers(self, t, y, yp, state):
+    def powers(self, t, y, yp, modes):
         """Power of the load and the dissipation powers (viscous, Bingham dashpot, friction) at one instant."""
         u, v, d, e, edot, epsB, epsBdot = self._element_rates(y, yp)
         p_in = float(self.pulse.value(t)) * float(self.load_direction @ v[self.load_particle])
@@ -378,26 +531,61 @@ class LatticeDAE:
         viscous = float(np.sum(self.C_e[lin] * edot[lin] ** 2))
         bingham = friction = 0.0
         if self.nonlinear.any():
-            pw = rh.dissipation_power(state, edot[self.nonlinear], epsBdot, self.params)
+            pw = rh.dissipation_power(modes.state, edot[self.nonlinear], epsBdot, self.params)
             viscous += float(np.sum(pw.viscous))
             bingham, friction = float(np.sum(pw.bingham)), float(np.sum(pw.friction))
         return p_in, viscous, bingham, friction
 
-    def consistent_yp(self, t, y, state, sigma, extra_force=None):
-        """ẏ that satisfies the residual exactly at (t, y): u̇ = v, ε̇_B from its row, then v̇ = −r_v/M.
+    def consistent(self, t, y, modes, extra_force=None):
+        """(y, ẏ) that satisfy the residual exactly at (t, u, v, ε_B): the contact forces λ in y, and ẏ.
 
-        The momentum rows are linear in v̇ with the diagonal mass, and the ε_B rows are explicit in ε̇_B,
-        so no nonlinear solve is needed (used at the start and after every state switch). With a far
-        field, t must be the last accepted history time, where the implicit weight Q vanishes.
+        The contact forces are algebraic, but IDA's first step after a restart predicts them from ẏ too,
+        and an error in λ̇ costs an error-test failure per factor of four in the step (measured: the
+        reproducer of issue 12 at rtol 1e-9 failed with h = 1.3e-8 after a release while λ̇ was set to
+        0). So λ̇ is the forward difference of λ along (t + δ, y + δ ẏ), δ = :data:`LAMBDA_RATE_STEP`.
         """
+        y, yp = self._consistent_at(t, y, modes, extra_force)
+        if self._rigid_locked(modes).any():
+            y2, _ = self._consistent_at(t + LAMBDA_RATE_STEP, y + LAMBDA_RATE_STEP * yp, modes, extra_force)
+            lam_rate = (self.contact_force(y2) - self.contact_force(y)) / LAMBDA_RATE_STEP
+            yp[4 * self.n_free + self.n_nonlinear:] = lam_rate
+        return y, yp
+
+    def _consistent_at(self, t, y, modes, extra_force=None):
+        """(y, ẏ) of :meth:`consistent` without λ̇ (zero).
+
+        u̇ = v, ε̇_B from its row; the momentum rows are linear in v̇ (diagonal mass) and in λ, and the
+        rigid locks' rows are linear in v̇, so v̇ = −M⁻¹(r₀ + D λ) with (Dᵀ M⁻¹ D) λ = w − Dᵀ M⁻¹ r₀, where r₀
+        is the momentum residual at v̇ = 0, λ = 0 and w the constraint's velocity and drift terms. Used at
+        the start and after every state switch. With a far field, t must be the last accepted history
+        time, where the implicit weight Q vanishes (λ never acts on a Γ particle: locks are away from Γ).
+        """
+        y = y.copy()
+        lam = self.contact_force(y)
+        lam[:] = 0.0
         yp = np.zeros_like(y)
         f2 = 2 * self.n_free
         yp[:f2] = y[f2:2 * f2]
-        r = self.residual(t, y, yp, state, sigma, extra_force)
-        yp[2 * f2:] = -r[2 * f2:]
-        r = self.residual(t, y, yp, state, sigma, extra_force)
-        yp[f2:2 * f2] = -r[f2:2 * f2] / np.repeat(self.momentum_mass[self.free], 2)
-        return yp
+        r = self.residual(t, y, yp, modes, extra_force)
+        yp[2 * f2:2 * f2 + self.n_nonlinear] = -r[2 * f2:2 * f2 + self.n_nonlinear]
+        r = self.residual(t, y, yp, modes, extra_force)
+        r0 = r[f2:2 * f2]
+        minv = 1.0 / np.repeat(self.momentum_mass[self.free], 2)
+        held = np.flatnonzero(self._rigid_locked(modes))
+        if held.size:
+            u_f, v_f, _ = self.split(y)
+            n, d, e, edot, dv = self.kinematics(self.full(u_f), self.full(v_f))
+            D = self._lock_operator(n, held)
+            S = (D.T @ sp.diags(minv) @ D).toarray()
+            w = self._constraint_drift(n, d, edot, dv, modes)[held]
+            try:
+                lam[held] = np.linalg.solve(S, w - D.T @ (minv * r0))
+            except np.linalg.LinAlgError:
+                raise LockError(f"the rigidly locked elements {self.nl_index[held].tolist()[:10]} over-constrain "
+                                f"their particles (a rigid cluster): their contact forces are not unique") from None
+            r0 = r0 + D @ lam[held]
+        yp[f2:2 * f2] = -r0 * minv
+        return y, yp
 
     def element_kinematics(self, y):
         """(e, ė, ε_B, d) of the nonlinear elements from a state vector (for switching at a root)."""
@@ -405,6 +593,10 @@ class LatticeDAE:
         n, d, e, edot, _ = self.kinematics(self.full(u_f), self.full(v_f))
         nl = self.nonlinear
         return e[nl], edot[nl], epsB, d[nl]
+
+
+class LockError(ArithmeticError):
+    """The rigid locks cannot be resolved (their constraints are dependent)."""
 
 
 def _csc_coords(m: sp.csc_matrix):

@@ -169,6 +169,83 @@ def events_beyond(ds, N_small: int) -> tuple[int, int]:
     return int(hit.sum()), int(len(np.unique(ev[hit])))
 
 
+def validity_table(runs) -> list[str]:
+    """Markdown lines of the table "what each run did physically": one row per ``(name, ds)`` of ``runs`` with
+    the energy-balance residual (against the run's ``energy_tolerance``), the smallest signed-area ratio of a
+    triangle and the smallest length ratio d/d0 of an element over the output times (where and when), the
+    number of inverted triangles and the warnings the results file carries (:mod:`hexbem.diagnostics`).
+    A file written before these attributes existed shows "—".
+
+    >>> from hexbem.results import make_dataset
+    >>> ds = make_dataset(time=np.array([0.0]), time_scale=1.0, mn=np.array([[0, 0]]), bonds=np.zeros((0, 2), int),
+    ...                   displacement=np.zeros((1, 1, 2)), attrs={"energy_balance_residual": 1e-7})
+    >>> validity_table([("old", ds)])[-1]
+    '| old | 1.00e-07 | — | — | — | — | — |'
+    """
+    from . import diagnostics as diag
+
+    lines = ["| run | energy-balance residual | tolerance | min area ratio (triangle, t) | "
+             "min length ratio (element, t) | inverted triangles | warnings |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for name, ds in runs:
+        a = ds.attrs
+        residual = _fmt(float(a.get("energy_balance_residual", float("nan"))))
+        tol = f"{float(a['energy_tolerance']):g}" if "energy_tolerance" in a else "—"
+        area = length = "—"
+        if "min_area_ratio" in a and "triangle_vertices" in ds:
+            area = (f"{float(a['min_area_ratio']):.4g} ({diag.triangle_label(ds, int(a['min_area_triangle']))}; "
+                    f"t = {float(a['min_area_time']):g})")
+        if "min_length_ratio" in a:
+            length = (f"{float(a['min_length_ratio']):.4g} ({diag.element_label(ds, int(a['min_length_element']))}; "
+                      f"t = {float(a['min_length_time']):g})")
+        inverted = str(int(a["inverted_triangles"])) if "inverted_triangles" in a else "—"
+        warns = [label for key, label in (("energy_warning", "energy balance"),
+                                          ("interpenetration_warning", "**interpenetration**")) if key in a]
+        if "min_area_ratio" not in a:
+            warn = "—"
+        else:
+            warn = ", ".join(warns) or "none"
+        lines.append(f"| {name} | {residual} | {tol} | {area} | {length} | {inverted} | {warn} |")
+    return lines
+
+
+#: The paper's statement on the loaded particle's permanent displacement (Section 4.4).
+PAPER_PERMANENT = "upwards, negative u_z in Fig. 11b"
+
+
+def permanent_displacement_table(runs, spacing_m) -> list[str]:
+    """Markdown lines of the table "permanent displacement of the loaded particle": one row per
+    ``(name, N, amplitude_MN, ds, load_particle)`` of ``runs`` with the loaded particle's final u_x and u_z (in ℓ
+    and in mm, with ``spacing_m`` = ℓ in m), the mean of u_z over the last 10 % of the run (a permanent offset
+    keeps its sign there, an oscillation does not), its direction (z points into the medium: u_z < 0 is up)
+    and whether it agrees with the paper (:data:`PAPER_PERMANENT`): "yes" when the final u_z and its last-10 %
+    mean are both negative, "no" when both are non-negative, "unclear" when they differ in sign.
+
+    >>> from hexbem.results import make_dataset
+    >>> t = np.linspace(0.0, 10.0, 11)
+    >>> u = np.stack([0.01 * t, -0.02 * t], axis=1)[:, None, :]
+    >>> ds = make_dataset(time=t, time_scale=1.0, mn=np.array([[0, 0]]), bonds=np.zeros((0, 2), int), displacement=u)
+    >>> permanent_displacement_table([("run", 8, 1.0, ds, (0, 0))], 0.2)[-1]
+    '| run | 8 | 1 | +0.1 | +20 | -0.2 | -40 | -0.19 | -38 | up | upwards, negative u_z in Fig. 11b | yes |'
+    """
+    from .figures import tail_mean
+
+    mm = float(spacing_m) * 1e3
+    lines = ["| run | N | F̂ (MN) | final u_x (ℓ) | final u_x (mm) | final u_z (ℓ) | final u_z (mm) | "
+             "mean u_z, last 10 % (ℓ) | mean u_z, last 10 % (mm) | direction | the paper | agrees |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, N, amp, ds, load in runs:
+        u = receiver_series(ds, load)
+        ux, uz = float(u[-1, 0]), float(u[-1, 1])
+        mean = float(tail_mean(ds.time.values, u[:, 1]))
+        way = "up" if uz < 0 else "down" if uz > 0 else "none"
+        agrees = "yes" if uz < 0 and mean < 0 else "no" if uz >= 0 and mean >= 0 else \
+            "unclear (final value and last-10 % mean differ in sign)"
+        lines.append(f"| {name} | {N} | {amp:g} | {ux:+.3g} | {ux * mm:+.3g} | {uz:+.3g} | {uz * mm:+.3g} | "
+                     f"{mean:+.3g} | {mean * mm:+.3g} | {way} | {PAPER_PERMANENT} | {agrees} |")
+    return lines
+
+
 def relative_l2(a, b) -> float:
     """‖a − b‖₂ / ‖b‖₂ over all entries (rows with a NaN in either are left out)."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
@@ -1196,7 +1273,9 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
         for number, r in ((11, lrec[0]), (12, lrec[1])):
             small, large = ({amp: (nl[(size, amp)].ds.time.values, receiver_series(nl[(size, amp)].ds, r))
                              for amp in amps} for size in ("small", "large"))
-            plot = F.fig_nonlinear_receiver(small, large, r, plan.N_small, plan.N_large, medium=med, number=number)
+            load = tuple(nl[("small", amps[0])].case.load.particle)
+            plot = F.fig_nonlinear_receiver(small, large, r, plan.N_small, plan.N_large, medium=med, number=number,
+                                            paper_sign=-1 if tuple(r) == load == (0, 0) else None)
             figs_nl.append(rep.figure(plot, f"fig{number}-nonlinear-{r[0]}-{r[1]}.png"))
         figs13 = []
         for amp in amps:
@@ -1208,6 +1287,8 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                 idx = [lat.index(int(m), int(n)) for m, n in zip(ds.m.values, ds.n.values)]
                 panels.append({"label": f"N = {res.case.lattice.N}, {amp}, t = {ds.time.values[-1]:.1f}",
                                "position": lat.position[idx], "displacement": ds.displacement.values[-1],
+                               "mn": np.stack([ds.m.values, ds.n.values], axis=1),
+                               "load": tuple(res.case.load.particle), "N": res.case.lattice.N,
                                "bonds": np.stack([ds.element_i.values, ds.element_j.values], axis=1),
                                "event_kind": event_kinds(ds.sizes["element"], ds.event_element.values,
                                                          ds.event_to.values)})
@@ -1236,6 +1317,10 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
                            or res.case.boundary.kind == "fixed" else "—")
             ev_rows.append((res.name, res.case.lattice.N, res.case.load.amplitude / 1e6, c,
                             f"`python -m hexbem.report summary {_rel(res.path)}`"))
+        perm_rows = [(res.name, res.case.lattice.N, res.case.load.amplitude / 1e6, res.ds,
+                      tuple(res.case.load.particle))
+                     for amp in amps for res in (nl[("small", amp)], nl[("large", amp)])]
+        perm_spacing = nl[("small", amps[0])].case.medium.spacing
         kern_rows = []
         seen = set()
         for res in [r_bem] + [nl[(s, a)] for s in ("small", "large") for a in amps]:
@@ -1248,7 +1333,7 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
 
         text = _render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fig8, fig9, lin_rows,
                        nl_rows, figs_nl, figs13, fig14, ev_rows, kern_rows, conv_text, runner, large_t,
-                       time.perf_counter() - wall0, same_system, nl_notes)
+                       time.perf_counter() - wall0, same_system, nl_notes, perm_rows, perm_spacing)
         readme = _atomic_write_text(out / "README.md", text)
     finally:
         outer.close()
@@ -1392,7 +1477,8 @@ def _convergence(plan, runner, rep, lin_data, lin_base, far_field, defaults, r_b
 
 
 def _render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fig8, fig9, lin_rows, nl_rows, figs_nl,
-            figs13, fig14, ev_rows, kern_rows, conv_text, runner, large_t, wall, same_system, nl_notes=()) -> str:
+            figs13, fig14, ev_rows, kern_rows, conv_text, runner, large_t, wall, same_system, nl_notes=(),
+            perm_rows=(), perm_spacing=None) -> str:
     now = datetime.now(timezone.utc).isoformat(timespec="seconds")
     L = [f"# hexbem validation report ({plan.mode})", "",
          f"Generated by `{cmd_validate}` on {now} with hexbem {__version__}, code version "
@@ -1467,6 +1553,15 @@ def _render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fi
     for name, N, amp, c, cmd in ev_rows:
         L.append(f"| {name} | {N} | {amp:g} | {c['elements']} | {c['events']} | {c['stick_slip']} | {c['slip_stick']} | "
                  f"{c['into_lock']} | {c['lock_stick']} | {c['other']} | {c['beyond']} | {cmd} |")
+    if perm_rows:
+        L += ["", "### Permanent displacement of the loaded particle", "",
+              "The paper (Section 4.4): \"the permanent deformation of particle 0,0 is directed upwards in Fig. 13, "
+              "and has a negative value in Fig. 11b\" — the lock state occurs only in compression and impedes the "
+              "motion in +z (into the medium) but not in −z. z points into the medium, so u_z < 0 is upwards. The "
+              "final displacement of the loaded particle is the last output time's; its mean over the last 10 % "
+              "of the run shows whether it is a permanent offset (same sign) or a phase of an oscillation. "
+              "Lengths in ℓ and in mm (ℓ = " + f"{perm_spacing * 1e3:g} mm).", ""]
+        L += permanent_displacement_table(perm_rows, perm_spacing)
     L += [""] + figs13 + [fig14]
     L += ["## Energy balance and kernels", "",
           "Energy-balance residual max|W − (E_kin + E_stored + dissipated + radiated)| / max|W| of every run "
@@ -1484,6 +1579,12 @@ def _render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fi
                  f"{_fmt(float(ds.attrs.get('energy_balance_residual', float('nan'))))} | "
                  + (f"same run as {res.same_as}" if res.same_as else f"{res.wall:.1f}{' (reused)' if res.reused else ''}")
                  + f" | `hexbem run {_rel(res.case_dir)} --out {_rel(res.path)}` |")
+    L += ["", "What every run did physically (`python -m hexbem.report summary RUN.nc` prints it): the energy-balance "
+          "residual against the run's `[solver] energy_tolerance`, the smallest signed-area ratio of a near-field "
+          "triangle (deformed / at rest; negative = inverted, particles have passed through each other and the "
+          "model is outside its validity) and the smallest length ratio d/d0 of an element, each over the output "
+          "times, with where and when.", ""]
+    L += validity_table((name, res.ds) for name, res in runner.results.items())
     L += ["", "| kernel of | N | far field | error estimate (of max abs β̈) | source |",
               "| --- | --- | --- | --- | --- |"]
     for name, N, ff, err, how in kern_rows:
@@ -1561,6 +1662,13 @@ def _cmd_summary(args) -> int:
     print(f"{args.file}: case {ds.attrs.get('case')}, {ds.attrs.get('boundary_kind')}, complete = "
           f"{ds.attrs.get('complete')} ({ds.attrs.get('status')}), t = 0..{float(ds.time.values[-1]):g}")
     print(f"energy-balance residual {float(ds.attrs.get('energy_balance_residual', float('nan'))):.3e}")
+    if "min_area_ratio" in ds.attrs:
+        print(f"min area ratio {float(ds.attrs['min_area_ratio']):.4g} (t = {float(ds.attrs['min_area_time']):g}), "
+              f"min length ratio {float(ds.attrs.get('min_length_ratio', float('nan'))):.4g}, "
+              f"{int(ds.attrs['inverted_triangles'])} inverted triangles")
+    for key in ("energy_warning", "interpenetration_warning"):
+        if key in ds.attrs:
+            print(f"warning: {ds.attrs[key]}")
     print("events: " + ", ".join(f"{label} {c[k]}" for k, label in
                                  (("elements", "elements with events"), ("events", "events")) + TRANSITIONS))
     return 0

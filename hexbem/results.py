@@ -8,7 +8,10 @@ The schema (relied on by later stages and the validation report):
 - variables ``displacement(time, particle, component)``, ``velocity(...)``, ``state(time, element)``
   (int8 with ``flag_values``/``flag_meanings``), the energies ``energy_kinetic``, ``energy_stored``,
   ``energy_dissipated``, ``energy_radiated``, ``work_input`` (all on ``time``), and the event log
-  ``event_time``, ``event_element``, ``event_from``, ``event_to``.
+  ``event_time``, ``event_element``, ``event_from``, ``event_to``;
+- with ``triangles`` (a run's): the ``triangle`` dimension with ``triangle_vertices(triangle, vertex)``
+  (particle indices), ``triangle_min_area_ratio`` and ``triangle_min_area_time`` on it, and
+  ``element_min_length_ratio`` on ``element`` (:mod:`hexbem.diagnostics`; minima over the output times).
 
 Dimensionless variables carry ``units = "1"`` and an ``si_scale``/``si_units`` pair of attributes
 (PRACTICE.md, xarray and netCDF). Files are written to a temporary name in the target directory and
@@ -57,10 +60,15 @@ def _dimensionless(values, dims, long_name, scale=None, si_units=None, **extra):
 
 def make_dataset(*, time, time_scale, mn, bonds, displacement, velocity=None, state=None, energies=None,
                  events=None, length_scale=None, velocity_scale=None, energy_scale=None, attrs=None,
-                 title="hexbem time-domain response") -> xr.Dataset:
+                 title="hexbem time-domain response", triangles=None, triangle_min_area_ratio=None,
+                 triangle_min_area_time=None, element_min_length_ratio=None) -> xr.Dataset:
     """Assemble a results Dataset. Arrays are dimensionless; the ``*_scale`` give one unit in SI.
 
     ``events`` is a mapping with arrays ``time``, ``element``, ``from``, ``to`` (or None).
+    ``triangles`` (T, 3) are particle indices (positively oriented in x, z); with them come
+    ``triangle_min_area_ratio`` and ``triangle_min_area_time`` (T,), the smallest signed-area ratio of each
+    triangle over the output times and when. ``element_min_length_ratio`` (E,) is the smallest d/d0 of each
+    element over the output times.
     """
     time = np.asarray(time, dtype=float)
     mn = np.asarray(mn)
@@ -95,6 +103,25 @@ def make_dataset(*, time, time_scale, mn, bonds, displacement, velocity=None, st
             data[f"event_{key}"] = xr.Variable(("event",), np.asarray(events[key], dtype=np.int8),
                                                {"long_name": f"state {key} which the element switched",
                                                 **STATE_FLAGS})
+    if triangles is not None:
+        triangles = np.asarray(triangles).reshape(-1, 3)
+        coords["triangle"] = ("triangle", np.arange(len(triangles)), {"long_name": "triangle index"})
+        coords["triangle_vertices"] = (("triangle", "vertex"), triangles.astype(np.int32),
+                                       {"long_name": "particle indices of the triangle's vertices, positively "
+                                                     "oriented in (x, z)"})
+    if triangle_min_area_ratio is not None:
+        data["triangle_min_area_ratio"] = _dimensionless(
+            np.asarray(triangle_min_area_ratio, dtype=float), ("triangle",),
+            "smallest signed-area ratio (deformed / reference) of the triangle over the run's output times "
+            "(negative: inverted)")
+    if triangle_min_area_time is not None:
+        data["triangle_min_area_time"] = _dimensionless(
+            np.asarray(triangle_min_area_time, dtype=float), ("triangle",),
+            "dimensionless time t omega0 of the output time with the smallest signed-area ratio", time_scale, "s")
+    if element_min_length_ratio is not None:
+        data["element_min_length_ratio"] = _dimensionless(
+            np.asarray(element_min_length_ratio, dtype=float), ("element",),
+            "smallest length ratio d/d0 of the element over the run's output times")
     ds = xr.Dataset(data, coords={k: xr.Variable(*v) for k, v in coords.items()})
     ds.attrs.update({
         "Conventions": "CF-1.11",

@@ -70,7 +70,7 @@ def build_dae(case, N_total: int | None = None, kernel=None):
         lat.rest_length[nonlinear], K_e[nonlinear], C_e[nonlinear],
         nlspec.bingham_damping_ratio * C_e[nonlinear],
         nlspec.friction_ratio * F_hat * (lat.fraction * lat.factor)[nonlinear],
-        nlspec.lock_stiffness_ratio * K_e[nonlinear], d_min_ratio=nlspec.lock_distance)
+        nlspec.lock_stiffness_ratio * K_e[nonlinear], d_min_ratio=nlspec.lock_distance, lock=nlspec.lock)
     if b.kind == "bem":
         free = np.arange(lat.n_particles)
         if isinstance(kernel, ModalConvolution):
@@ -86,7 +86,8 @@ def build_dae(case, N_total: int | None = None, kernel=None):
     dae = LatticeDAE(position=lat.position, bonds=lat.bonds, mass=lat.mass, free=free, K_e=K_e, C_e=C_e,
                      nonlinear=nonlinear, params=params, geometric=geometric,
                      load_particle=lat.index(*case.load.particle), load_direction=np.asarray(case.load.direction),
-                     pulse=case.pulse(), hysteresis=nlspec.hysteresis, boundary=boundary)
+                     pulse=case.pulse(), hysteresis=nlspec.hysteresis, impact_law=nlspec.impact,
+                     boundary=boundary)
     return dae, lat, np.flatnonzero(inside_p), np.flatnonzero(inside)
 
 
@@ -126,14 +127,25 @@ def simulate(case, t_end: float | None = None, progress=None, kernel_progress=No
 
 
 def energy_balance(ds) -> float:
-    """max |W_in − (kinetic + stored + dissipated + radiated)| / max |W_in| over the run."""
-    total = ds.energy_kinetic + ds.energy_stored + ds.energy_dissipated + ds.energy_radiated
-    scale = float(np.abs(ds.work_input).max()) or 1.0
-    return float(np.abs(ds.work_input - total).max()) / scale
+    """max |W_in − (kinetic + stored + dissipated + radiated)| / max |W_in| over the run's output times: the
+    largest absolute value of :func:`hexbem.diagnostics.balance_residual_series`."""
+    from .diagnostics import balance_residual_series
+
+    return float(np.abs(balance_residual_series(ds)).max())
 
 
 def to_dataset(case, dae, lat, particles, elements, hist):
-    """The results Dataset (schema of :mod:`hexbem.results`) of a run, including t = 0 at rest."""
+    """The results Dataset (schema of :mod:`hexbem.results`) of a run, including t = 0 at rest.
+
+    Besides the energies and events it records what the run did to the medium (:mod:`hexbem.diagnostics`),
+    as minima over the output times (excursions between two output times are not seen): the variables
+    ``triangle_min_area_ratio``/``triangle_min_area_time`` of the near-field triangles and
+    ``element_min_length_ratio``, and the global attributes ``min_area_ratio``, ``min_area_triangle``,
+    ``min_area_time``, ``min_length_ratio``, ``min_length_element``, ``min_length_time`` (times
+    dimensionless), ``inverted_triangles``, ``energy_tolerance`` (``[solver] energy_tolerance``) and, when
+    they apply, the one-line ``energy_warning`` (residual above that tolerance) and
+    ``interpenetration_warning`` (a triangle inverted).
+    """
     med = case.medium
     n_t = len(hist.time) + 1
     n_dae = dae.size
@@ -145,10 +157,12 @@ def to_dataset(case, dae, lat, particles, elements, hist):
     kinetic, stored = np.zeros(n_t), np.zeros(n_t)
     B = int(dae.nonlinear.sum())
     states = [np.zeros(B, np.int8)] + hist.state
+    d_locks = [dae.params.d_min] + hist.d_lock
     for k in range(n_t):
         uf, vf, _ = dae.split(Y[k, :n_dae])
         u[k, dae.free], v[k, dae.free] = uf, vf
-        kinetic[k], stored[k] = dae.energy(Y[k, :n_dae], YP[k, :n_dae], states[k])
+        kinetic[k], stored[k] = dae.energy(Y[k, :n_dae], YP[k, :n_dae],
+                                           rh.Modes(states[k], np.zeros(B, np.int8), d_locks[k]))
     state_all = np.zeros((n_t, lat.n_bonds), np.int8)
     state_all[:, dae.nonlinear] = np.asarray(states)
     q = Y[:, n_dae:]
@@ -185,13 +199,40 @@ def to_dataset(case, dae, lat, particles, elements, hist):
     else:
         attrs["far_field"] = case.boundary.far_field
         attrs["far_field_N"] = case.boundary.far_field_N
+    # What the run did to the medium (hexbem.diagnostics), over the output times: the near-field triangles
+    # (all three vertices among ``particles``) in the local particle numbering, and the elements' d/d0.
+    from . import diagnostics as diag
+
+    local_of = np.full(lat.n_particles, -1)
+    local_of[particles] = np.arange(len(particles))
+    triangles = local_of[lat.triangles[(local_of[lat.triangles] >= 0).all(axis=1)]]
+    pos, u_near = lat.position[particles], u[:, particles]
+    area = diag.area_ratio(pos, triangles, u_near)
+    area_min, area_time = diag.min_over_time(area, time)
+    length_min, length_time = diag.min_over_time(diag.length_ratio(pos, local_bonds, u_near), time)
     ds = make_dataset(
         time=time, time_scale=med.scale("time"), mn=lat.mn[particles], bonds=local_bonds,
-        displacement=u[:, particles], velocity=v[:, particles], state=state_all[:, elements], energies=energies,
+        displacement=u_near, velocity=v[:, particles], state=state_all[:, elements], energies=energies,
         events={"time": hist.event_time, "element": ev_el, "from": hist.event_from, "to": hist.event_to},
         length_scale=med.scale("length"), velocity_scale=med.scale("velocity"), energy_scale=med.scale("energy"),
-        attrs=attrs, title=f"hexbem run of case {case.name}")
+        attrs=attrs, title=f"hexbem run of case {case.name}", triangles=triangles,
+        triangle_min_area_ratio=area_min, triangle_min_area_time=area_time, element_min_length_ratio=length_min)
     ds.attrs["energy_balance_residual"] = energy_balance(ds)
+    tolerance = case.solver.energy_tolerance
+    ds.attrs["energy_tolerance"] = tolerance
+    k_a = int(np.argmin(area_min))
+    ds.attrs.update(min_area_ratio=float(area_min[k_a]), min_area_triangle=k_a, min_area_time=float(area_time[k_a]))
+    if len(length_min):
+        k_l = int(np.argmin(length_min))
+        ds.attrs.update(min_length_ratio=float(length_min[k_l]), min_length_element=k_l,
+                        min_length_time=float(length_time[k_l]))
+    warning = diag.energy_warning(ds, tolerance)
+    if warning:
+        ds.attrs["energy_warning"] = warning
+    ds.attrs["inverted_triangles"] = int((area_min < 0).sum())
+    first = diag.first_inversion(area, time)
+    if first is not None:
+        ds.attrs["interpenetration_warning"] = diag.interpenetration_warning(ds, *first, ds.attrs["inverted_triangles"])
     return ds
 
 

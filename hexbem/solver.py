@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import rheology as rh
+from .model import LockError
 
 #: IDA's first step after a state switch, as a fraction of the last full step before it. IDA's own
 #: estimate starts far too small after a root and then needs ~25 Jacobians per event to grow the step
@@ -46,6 +47,7 @@ class History:
     y: list = field(default_factory=list)
     yp: list = field(default_factory=list)
     state: list = field(default_factory=list)
+    d_lock: list = field(default_factory=list)
     event_time: list = field(default_factory=list)
     event_element: list = field(default_factory=list)
     event_from: list = field(default_factory=list)
@@ -64,36 +66,39 @@ def _events_storm(times: list, window: float, limit: int) -> bool:
     return times[-1] - times[-1 - limit] < window
 
 
-def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(), progress=None,
-              storm_window=1e-6, storm_limit=200) -> History:
+def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(), progress=None,
+              storm_window=1e-6, storm_limit=200, max_rounds=None) -> History:
     """Integrate ``dae`` from rest at t = 0 and sample it at the times ``t_out`` (increasing, > 0).
 
     Parameters
     ----------
-    stops : times where the load has a kink (the pulse end); IDA is stopped and restarted there.
+    stops : times where IDA is stopped and restarted (the load's kinks, e.g. the pulse end). A restart
+        changes nothing but IDA's history: the element modes there follow from the event functions
+        alone (:func:`switch`), so extra stops leave the results unchanged to the integration error.
     progress : a callable ``progress(t, n_events)`` called after every output time, or None.
     storm_window, storm_limit : an event storm (more than ``storm_limit`` events within
         ``storm_window`` of simulated time) stops the run with a :class:`SimulationError` message.
+    max_rounds : at most this many rounds of transitions at one instant (default 3 B + 10).
 
     Returns a :class:`History`; on failure or Ctrl-C it holds what was computed, with
     ``complete = False`` and the reason in ``message``.
     """
     from sksundae.ida import IDA
 
-    B = int(dae.nonlinear.sum())
+    B = dae.n_nonlinear
     n_dae = dae.size
     n_q = len(QUADRATURES)
-    state = np.zeros(B, dtype=np.int8)
-    sigma = np.zeros(B, dtype=np.int8)
+    modes = rh.Modes.initial(dae.params)
     hist = History()
-    counters = {"residuals": 0, "jacobians": 0, "events": 0, "steps": 0}
+    counters = {"residuals": 0, "jacobians": 0, "events": 0, "steps": 0, "restarts": 0}
+    max_rounds = 3 * B + 10 if max_rounds is None else max_rounds
 
     def resfn(t, y, yp, res):
         counters["residuals"] += 1
         yd, ypd = y[:n_dae], yp[:n_dae]
-        res[:n_dae] = dae.residual(t, yd, ypd, state, sigma)
-        p_in, visc, bing, fric = dae.powers(t, yd, ypd, state)
-        p_rad = dae.radiated_power(t, yd, ypd, state, sigma)
+        res[:n_dae] = dae.residual(t, yd, ypd, modes)
+        p_in, visc, bing, fric = dae.powers(t, yd, ypd, modes)
+        p_rad = dae.radiated_power(t, yd, ypd, modes)
         res[n_dae:] = yp[n_dae:] - np.array([p_in, visc, bing, fric, p_rad])
 
     pattern = sp.block_diag([dae.sparsity(), sp.identity(n_q)], format="csc")
@@ -102,13 +107,13 @@ def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(),
     def jacfn(t, y, yp, res, cj, JJ):
         counters["jacobians"] += 1
         out = np.empty(nnz_dae)
-        dae.jacobian_values(t, y[:n_dae], yp[:n_dae], cj, state, sigma, out)
+        dae.jacobian_values(t, y[:n_dae], yp[:n_dae], cj, modes, out)
         JJ[:nnz_dae] = out
         # The quadratures do not feed back; their rows' dependence on y is left out of the Newton matrix.
         JJ[nnz_dae:] = cj
 
     def eventsfn(t, y, yp, events):
-        events[:] = dae.events(t, y[:n_dae], yp[:n_dae], state, sigma) if B else 1.0
+        events[:] = dae.events(t, y[:n_dae], yp[:n_dae], modes) if B else 1.0
 
     n_events = max(3 * B, 1)
     eventsfn.direction = rh.event_directions(B) if B else np.array([0])
@@ -125,35 +130,84 @@ def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(),
                        linsolver="sparse", sparsity=pattern, max_num_steps=100000, max_step=0.0,
                        first_step=first_step)
 
-    solver = new_solver()
-    h_last = 0.0
-
     def consistent(t, y):
+        y = y.copy()
+        y[:n_dae], yp_d = dae.consistent(t, y[:n_dae], modes)
         yp = np.zeros_like(y)
-        yp[:n_dae] = dae.consistent_yp(t, y[:n_dae], state, sigma)
-        p_in, visc, bing, fric = dae.powers(t, y[:n_dae], yp[:n_dae], state)
-        yp[n_dae:] = [p_in, visc, bing, fric, dae.radiated_power(t, y[:n_dae], yp[:n_dae], state, sigma)]
-        return yp
+        yp[:n_dae] = yp_d
+        p_in, visc, bing, fric = dae.powers(t, y[:n_dae], yp_d, modes)
+        yp[n_dae:] = [p_in, visc, bing, fric, dae.radiated_power(t, y[:n_dae], yp_d, modes)]
+        return y, yp
 
     boundary = dae.boundary
 
     def accept(t, y, yp):
         # Every accepted step (and every root and restart point) enters the far field's history.
         if boundary is not None:
-            boundary.history.accept(t, dae.interface_force(t, y[:n_dae], yp[:n_dae], state, sigma))
+            boundary.history.accept(t, dae.interface_force(t, y[:n_dae], yp[:n_dae], modes))
+
+    def log(t, switch):
+        for idx, old, new in zip(switch.index, switch.old_state, switch.new_state):
+            hist.event_time.append(t)
+            hist.event_element.append(int(idx))
+            hist.event_from.append(int(old))
+            hist.event_to.append(int(new))
+        counters["events"] = len(hist.event_time)
+
+    def switch(t, y, rootinfo):
+        """Apply the transitions that fired at t, then every one they make due, until none is.
+
+        One rule at roots and restarts: IDA's fired slots first; then, after the impact of any rigid lock
+        that began (a velocity jump) and the consistent ẏ and contact forces, the slots that stand past
+        their root (:func:`hexbem.rheology.due_rootinfo`). Every switch is logged as an event.
+        """
+        rootinfo = np.asarray(rootinfo)
+        for _ in range(max_rounds):
+            if rootinfo.any():
+                e, edot, epsB, d = dae.element_kinematics(y[:n_dae])
+                sw = rh.apply_roots(modes.state, modes.sigma, rootinfo, e, edot, epsB, d, dae.params,
+                                    hysteresis=dae.hysteresis, d_lock=modes.d_lock)
+                modes.state[:], modes.sigma[:], modes.d_lock[:] = sw.state, sw.sigma, sw.d_lock
+                log(t, sw)
+                hist.lock_dissipated += float(sw.dissipated.sum())
+                held = np.zeros(B, int)
+                if dae.params.rigid and np.any((sw.new_state == rh.LOCK) & (sw.old_state != rh.LOCK)):
+                    y[:n_dae], lost, released = dae.impact(y[:n_dae], modes)
+                    hist.lock_dissipated += lost
+                    held[released] = 1          # tensile impulse: not held, released below
+                hist.lock_dissipated_at.append((t, hist.lock_dissipated))
+                if counters["events"] > max_events:
+                    raise SimulationError(f"more than max_events = {max_events} state events by t = {t:.6g}")
+                if _events_storm(hist.event_time, storm_window, storm_limit):
+                    raise SimulationError(f"event storm at t = {t:.6g}: more than {storm_limit} events within "
+                                          f"{storm_window:g} (chattering elements "
+                                          f"{sorted(set(hist.event_element[-storm_limit:]))[:8]})")
+            else:
+                held = np.zeros(B, int)
+            y, yp = consistent(t, y)
+            if not B:
+                return y, yp
+            rootinfo = rh.due_rootinfo(dae.events(t, y[:n_dae], yp[:n_dae], modes))
+            rootinfo.reshape(B, rh.N_SLOTS)[:, 0] |= held
+            if not rootinfo.any():
+                return y, yp
+        raise SimulationError(f"the transitions at t = {t:.6g} did not settle in {max_rounds} rounds")
 
     y = np.zeros(n_dae + n_q)
     t = 0.0
     if boundary is not None:
         boundary.history.accept(0.0, np.zeros(2 * len(boundary.gamma)))
-    solver.init_step(t, y, consistent(t, y))
-    stops = sorted(s for s in stops if 0 < s < t_out[-1])
+    h_last = 0.0
     wall = _time.perf_counter()
+    stops = sorted(s for s in stops if 0 < s < t_out[-1])
     k = 0
     try:
+        y, yp0 = switch(t, y, np.zeros(3 * B, int))
+        solver = new_solver()
+        solver.init_step(t, y, yp0)
         while k < len(t_out):
             target = t_out[k]
-            stop = next((s for s in stops if s > t + 1e-14), None)
+            stop = next((s for s in stops if s > t * (1 + 1e-14) + 1e-14), None)
             tstop = target if stop is None or stop >= target else stop
             # One internal step at a time: the far field's history needs every accepted step.
             out = solver.step(tstop, method="onestep", tstop=tstop)
@@ -167,57 +221,33 @@ def integrate(dae, t_out, *, rtol=1e-7, atol=1e-11, max_events=100000, stops=(),
             yp_out = np.array(np.atleast_2d(out.yp)[0])
             counters["steps"] += 1
             accept(t, y, yp_out)
-            reached = abs(t - tstop) <= 1e-12 * max(1.0, tstop)
-            if out.status == 2:   # a root: switch the fired elements and restart
-                e, edot, epsB, d = dae.element_kinematics(y[:n_dae])
-                switch = rh.apply_roots(state, sigma, out.i_events[-1], e, edot, epsB, d, dae.params,
-                                        hysteresis=dae.hysteresis)
-                state[:] = switch.state
-                sigma[:] = switch.sigma
-                for idx, old, new in zip(switch.index, switch.old_state, switch.new_state):
-                    hist.event_time.append(t)
-                    hist.event_element.append(int(idx))
-                    hist.event_from.append(int(old))
-                    hist.event_to.append(int(new))
-                if switch.dissipated.sum() > 0:
-                    hist.lock_dissipated += float(switch.dissipated.sum())
-                counters["events"] = len(hist.event_time)
-                if counters["events"] > max_events:
-                    raise SimulationError(f"more than max_events = {max_events} state events by t = {t:.6g}")
-                if _events_storm(hist.event_time, storm_window, storm_limit):
-                    raise SimulationError(f"event storm at t = {t:.6g}: more than {storm_limit} events within "
-                                          f"{storm_window:g} (chattering elements "
-                                          f"{sorted(set(hist.event_element[-storm_limit:]))[:8]})")
-                yp_new = consistent(t, y)
+            at_stop = stop is not None and abs(t - stop) <= 1e-12 * max(1.0, stop)
+            if out.status == 2 or at_stop:
+                # A root, or a stop at a kink of the load: switch what is due and restart IDA there.
+                y, yp_new = switch(t, y, out.i_events[-1] if out.status == 2 else np.zeros(3 * B, int))
+                counters["restarts"] += out.status != 2
                 accept(t, y, yp_new)
                 solver = new_solver(FIRST_STEP_FRACTION * h_last)
                 solver.init_step(t, y, yp_new)
-                hist.lock_dissipated_at.append((t, hist.lock_dissipated))
-                if abs(t - target) > 1e-12 * max(1.0, target):
-                    continue
-            elif not reached:
-                continue   # an internal step short of the next stop
-            elif abs(t - target) > 1e-12 * max(1.0, target):
-                # Reached a load kink before the output time: restart there with settled states.
-                e, edot, epsB, d = dae.element_kinematics(y[:n_dae])
-                if B:
-                    state[:], sigma[:] = rh.settle(state, sigma, e, edot, epsB, d, dae.params, dae.hysteresis)
-                solver.init_step(t, y, consistent(t, y))
-                continue
+                yp_out = yp_new
+            if abs(t - target) > 1e-12 * max(1.0, target):
+                continue   # short of the next output time
             hist.time.append(t)
             hist.y.append(y)
             hist.yp.append(yp_out)
-            hist.state.append(state.copy())
+            hist.state.append(modes.state.copy())
+            hist.d_lock.append(modes.d_lock.copy())
             k += 1
             if progress is not None:
                 progress(t, counters["events"])
         hist.complete = True
         hist.message = f"completed t = {t_out[-1]:g}"
-    except SimulationError as exc:
+    except (SimulationError, LockError) as exc:
         hist.message = str(exc)
     except KeyboardInterrupt:
         hist.message = f"interrupted by the user at t = {t:.6g}"
     hist.stats = {"steps": counters["steps"], "residual_evaluations": counters["residuals"],
                   "jacobian_evaluations": counters["jacobians"], "events": counters["events"],
+                  "restarts": counters["restarts"],
                   "wall_time_s": _time.perf_counter() - wall}
     return hist

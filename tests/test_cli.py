@@ -69,3 +69,19 @@ def test_modal_fit_shows_each_phase(tmp_path):
     assert "Lanczos block" in proc.stderr and "4/4 [" in proc.stderr and "eigen-solve" in proc.stderr
     assert proc.stderr.index("Lanczos block") < proc.stderr.index("eigen-solve")
     assert "damped oscillators" in proc.stdout
+
+
+def test_run_quiet_on_a_fresh_bem_case_prints_nothing(tmp_path):
+    # The path scripts and batch jobs take: a bem case whose far field is not computed yet, --quiet, from
+    # another working directory. The far field's progress bar is disabled there (it crashed once on the
+    # attributes a disabled tqdm lacks); success prints nothing at all.
+    d = tmp_path / "fresh"
+    d.mkdir()
+    (d / "case.toml").write_text("[lattice]\nN = 3\n[time]\nend = 3.0\n[output]\nreceivers = [[0, 0]]\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    proc = subprocess.run([sys.executable, "-m", "hexbem.cli", "run", str(d), "--quiet"], capture_output=True,
+                          text=True, cwd=elsewhere)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout == "" and proc.stderr == ""
+    assert (d / "results" / "fresh.nc").exists() and any((d / "kernels").iterdir())

@@ -54,6 +54,80 @@ def test_event_kinds():
     assert kinds.tolist() == [1, 2, 0, 3, 0]
 
 
+def test_validity_table_one_row_per_run():
+    # Three fake runs: within tolerance, with both warnings, and a file from before the diagnostics existed.
+    mn = np.array([[0, 0], [2, 0], [1, 1]])
+    base = dict(time=np.array([0.0, 1.0]), time_scale=1e-3, mn=mn, bonds=np.array([[0, 1], [1, 2], [0, 2]]),
+                displacement=np.zeros((2, 3, 2)))
+
+    def run(**attrs):
+        return make_dataset(**base, triangles=np.array([[0, 1, 2]]), attrs=attrs)
+
+    geometry = dict(energy_tolerance=1e-4, min_area_ratio=0.95, min_area_triangle=0, min_area_time=1.0,
+                    min_length_ratio=0.97, min_length_element=2, min_length_time=0.5, inverted_triangles=0)
+    good = run(energy_balance_residual=2e-9, **geometry)
+    bad = run(energy_balance_residual=3e-3, **{**geometry, "min_area_ratio": -0.4, "inverted_triangles": 1},
+              energy_warning="energy-balance residual 3.00e-03 ...", interpenetration_warning="1 triangle inverted ...")
+    old = make_dataset(**base, attrs={"energy_balance_residual": 1e-7})
+    lines = R.validity_table([("good", good), ("bad", bad), ("old", old)])
+    assert lines[0].startswith("| run | energy-balance residual | tolerance | min area ratio")
+    assert len(lines) == 2 + 3 and all(line.count("|") == 8 for line in lines)
+    assert lines[2] == ("| good | 2.00e-09 | 0.0001 | 0.95 ((0,0), (2,0), (1,1); t = 1) | 0.97 ((0,0)-(1,1); t = 0.5) | "
+                        "0 | none |")
+    assert lines[3].startswith("| bad | 3.00e-03 | 0.0001 | -0.4 (") and lines[3].endswith(
+        "| 1 | energy balance, **interpenetration** |")
+    assert lines[4] == "| old | 1.00e-07 | — | — | — | — | — |"
+
+
+def _loaded_run(final_uz, t=np.linspace(0.0, 20.0, 201), ux=0.01, oscillation=0.0):
+    """A fake run of three particles whose loaded particle (0, 0) settles at (ux, final_uz) after t = 5
+    (plus an optional oscillation about it); the others stay at rest."""
+    mn = np.array([[-2, 0], [0, 0], [2, 0]])
+    settle = np.clip(t / 5.0, 0.0, 1.0)
+    disp = np.zeros((len(t), 3, 2))
+    disp[:, 1, 0] = ux * settle
+    disp[:, 1, 1] = final_uz * settle + oscillation * np.sin(2 * np.pi * t / 4.0)
+    return make_dataset(time=t, time_scale=1e-3, mn=mn, bonds=np.array([[0, 1], [1, 2]]), displacement=disp)
+
+
+def test_permanent_displacement_table_follows_the_sign():
+    # One run ending upwards (u_z < 0: z points into the medium), one downwards, one oscillating about zero
+    # whose last sample happens to be negative; a spacing of 0.25 m makes 1 ℓ = 250 mm.
+    up, down = _loaded_run(-0.12), _loaded_run(+0.14, ux=-0.02)
+    wobbly = _loaded_run(0.0, oscillation=0.05, t=np.linspace(0.0, 22.2, 223))  # ends at 0.05 sin(2π·5.55) < 0
+    lines = R.permanent_displacement_table([("up", 8, 1.0, up, (0, 0)), ("down", 12, 2.0, down, (0, 0)),
+                                            ("wobbly", 8, 1.0, wobbly, (0, 0))], 0.25)
+    assert lines[0].startswith("| run | N | F̂ (MN) | final u_x (ℓ) | final u_x (mm) | final u_z (ℓ)")
+    assert len(lines) == 2 + 3 and all(line.count("|") == 13 for line in lines)
+    rows = [[c.strip() for c in line.split("|")[1:-1]] for line in lines[2:]]
+    head = [c.strip() for c in lines[0].split("|")[1:-1]]
+    col = {name: head.index(name) for name in head}
+    up_row, down_row, wobbly_row = rows
+    assert up_row[:3] == ["up", "8", "1"] and down_row[:3] == ["down", "12", "2"]
+    # Final values, in ℓ and in mm through the spacing.
+    assert float(up_row[col["final u_z (ℓ)"]]) == pytest.approx(-0.12)
+    assert float(up_row[col["final u_z (mm)"]]) == pytest.approx(-0.12 * 250.0)
+    assert float(up_row[col["final u_x (mm)"]]) == pytest.approx(0.01 * 250.0)
+    assert float(down_row[col["final u_z (mm)"]]) == pytest.approx(0.14 * 250.0)
+    assert float(down_row[col["final u_x (ℓ)"]]) == pytest.approx(-0.02)
+    # The loaded particle has settled: the last-10 % mean equals the final value.
+    assert float(up_row[col["mean u_z, last 10 % (ℓ)"]]) == pytest.approx(-0.12)
+    assert float(down_row[col["mean u_z, last 10 % (mm)"]]) == pytest.approx(35.0)
+    # Direction and agreement follow the sign; the paper's statement is quoted in every row.
+    assert (up_row[col["direction"]], up_row[col["agrees"]]) == ("up", "yes")
+    assert (down_row[col["direction"]], down_row[col["agrees"]]) == ("down", "no")
+    assert all(r[col["the paper"]] == "upwards, negative u_z in Fig. 11b" for r in rows)
+    # An oscillation about zero is not a permanent upward displacement, whatever its last sample.
+    assert float(wobbly_row[col["final u_z (ℓ)"]]) == pytest.approx(0.05 * np.sin(2 * np.pi * 5.55), abs=5e-4)
+    assert float(wobbly_row[col["mean u_z, last 10 % (ℓ)"]]) > 0
+    assert wobbly_row[col["direction"]] == "up" and wobbly_row[col["agrees"]].startswith("unclear")
+    # A spacing of 0.2 m gives 200 mm per ℓ.
+    row = R.permanent_displacement_table([("up", 8, 1.0, up, (0, 0))], 0.2)[-1]
+    assert "| -0.12 | -24 |" in row
+    with pytest.raises(KeyError):
+        R.permanent_displacement_table([("up", 8, 1.0, up, (8, 4))], 0.2)
+
+
 def test_relative_l2_and_max_difference():
     rng = np.random.default_rng(1)
     b = rng.normal(size=(50, 2))
@@ -198,6 +272,79 @@ def test_deformed_and_energy_figures(tmp_path):
          tmp_path, "fconv.png")
 
 
+def _fig13_panel(lat, final_uz, label):
+    disp = np.zeros((lat.n_particles, 2))
+    k = lat.index(0, 0)
+    disp[k] = [0.03, final_uz]
+    kinds = np.zeros(lat.n_bonds, int)
+    kinds[[0, 2, 5]] = [2, 1, 3]
+    return {"label": label, "position": lat.position, "displacement": disp, "bonds": lat.bonds,
+            "event_kind": kinds, "mn": lat.mn, "load": (0, 0), "N": lat.N}
+
+
+def test_fig13_caption_follows_the_data():
+    lat = build_lattice(2)
+    down, up = _fig13_panel(lat, +0.14, "ends down"), _fig13_panel(lat, -0.1, "ends up")
+    k = lat.index(0, 0)
+    # Downwards (u_z > 0, z into the medium): the caption says so and does not claim the paper's agreement.
+    cap = F.fig13_deformed([down], spacing=0.2).caption
+    assert "u_z = +0.14 ℓ (+28 mm), downwards" in cap and "u_x = +0.03 ℓ (+6 mm)" in cap
+    assert "does **not** agree with the paper (upwards)" in cap and "no panel agrees" in cap
+    assert "upwards (towards the surface), as in the paper" not in cap
+    assert "3 elements with events (1 slip only, 1 lock only, 1 both)" in cap
+    # Upwards: agreement.
+    cap = F.fig13_deformed([up], spacing=0.2).caption
+    assert "u_z = -0.1 ℓ (-20 mm), upwards — agrees with the paper" in cap and "every panel agrees" in cap
+    assert "downwards" not in cap
+    # Mixed panels: per panel, and the count.
+    plot = F.fig13_deformed([down, up], magnification=2.0, spacing=0.2)
+    assert "*ends down*" in plot.caption and "*ends up*" in plot.caption and "1 of 2 panels agree" in plot.caption
+    assert "The same 3 elements" in plot.caption
+    # The plotted data are the input: rest and deformed bonds, coloured event elements, particles and the star.
+    for ax, p in zip(plot.figure.axes, (down, up)):
+        X = np.asarray(p["position"])
+        Y = X + 2.0 * p["displacement"]
+        segs = {c.get_label(): np.asarray(c.get_segments()) for c in ax.collections}
+        assert np.allclose(segs["at rest"], X[lat.bonds])
+        none = p["event_kind"] == 0
+        assert np.allclose(segs["final, deformation × 2"], Y[lat.bonds][none])
+        assert np.allclose(segs["lock events (1 elements)"], Y[lat.bonds][[0]])
+        assert np.allclose(segs["slip events (1 elements)"], Y[lat.bonds][[2]])
+        assert np.allclose(segs["slip and lock events (1 elements)"], Y[lat.bonds][[5]])
+        dots, star = ax.lines[0], ax.lines[1]
+        assert np.allclose(np.column_stack(dots.get_data()), Y)
+        assert np.allclose(np.column_stack(star.get_data()), Y[[k]])
+        assert star.get_label().startswith("loaded particle (0, 0)")
+        assert ax.yaxis_inverted()                      # z into the medium: down on the page
+    # Without the optional keys the caption makes no claim about the loaded particle or the paper.
+    bare = {key: down[key] for key in ("label", "position", "displacement", "bonds", "event_kind")}
+    cap = F.fig13_deformed([bare]).caption
+    assert "paper" not in cap and "wards" not in cap
+
+
+def test_nonlinear_receiver_caption_states_final_uz():
+    t = np.linspace(0.0, 50.0, 501)
+    settle = np.clip(t / 10.0, 0.0, 1.0)
+
+    def u(final):
+        return np.stack([0.0 * t, final * settle], axis=1)
+
+    small, large = {"1 MN": (t, u(-0.05)), "2 MN": (t, u(0.2))}, {"1 MN": (t, u(-0.05)), "2 MN": (t, u(0.21))}
+    plot = F.fig_nonlinear_receiver(small, large, (0, 0), 8, 12, medium=SOIL, number=11, paper_sign=-1)
+    cap = plot.caption
+    assert "1 MN, N = 8: final u_z = -0.05 ℓ (-10 mm), upwards" in cap
+    assert "2 MN, N = 12: final u_z = +0.21 ℓ (+42 mm), downwards" in cap
+    assert "1 MN: 0.0e+00" in cap and "2 MN: 4.8e-02" in cap and "**not met**" in cap
+    assert "2 of 4 curves agree with the paper" in cap
+    # The plotted u_z curves are the input.
+    bz = plot.figure.axes[1]
+    lines = {line.get_label(): line for line in bz.lines}
+    assert np.allclose(lines["N = 12, 2 MN"].get_ydata(), u(0.21)[:, 1])
+    assert np.allclose(lines["N = 8, 1 MN"].get_xdata(), t)
+    # Without the paper's sign (another receiver) no agreement is claimed.
+    assert "paper" not in F.fig_nonlinear_receiver(small, large, (8, 4), 8, 12).caption
+
+
 def test_magnification_is_one_two_five():
     assert F.nice_magnification(0.0123) == 20.0
     assert F.nice_magnification(0.05) == 5.0
@@ -210,7 +357,7 @@ def _tiny_plan() -> R.Plan:
     return R.Plan(mode="test", t_end=2.0, N_small=2, N_large=3, fixed_N=6, fixed_N_nonlinear=6,
                   receivers=((0, 0), (1, 1)), n_omega=3, omega=(0.3, 2.0), far_field="finite",
                   nonlinear_overrides={"lattice": {"match_N": 2}, "nonlinearity": {"weak_clusters": []}},
-                  tolerances=((1e-7, 1e-11),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=(),
+                  tolerances=((1e-8, 1e-12),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=(),
                   confined=("1 MN",))
 
 
@@ -258,7 +405,7 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     assert first == 14, counted
     assert "nonlinear-N3-1MN-confined-bem" in counted and "nonlinear-N2-1MN-bem" in counted
     # Confined to N = 2, the N = 3 model is the N = 2 model's system (same finite far field): they agree to
-    # the solver's tolerance (rtol 1e-7 on a 2-time-unit run), far inside the 1e-3 target.
+    # the solver's tolerance (rtol 1e-8 on a 2-time-unit run), far inside the 1e-3 target.
     row = next(line for line in text.splitlines() if line.startswith("| Nonlinear, same system"))
     assert float(row.split("|")[2]) <= 1e-4, row
     assert "stabilization α" in text
