@@ -41,6 +41,7 @@ def _info(args) -> int:
         f"elements        {nonlinear} BKV (friction + lock), {lat.n_bonds - nonlinear} Kelvin-Voigt"
         f"{' (touching Γ)' if nl.enabled else ''}, {weak} weak (factor "
         f"{', '.join(f'{c.factor:g}' for c in nl.weak_clusters) or '-'})",
+        *([f"lock            {_lock_summary(nl)}"] if nl.enabled else []),
         "Γ by cell      " + ", ".join(f"{code} {CELL_CONFIGURATIONS[code]}: {counts.get(code, 0)}"
                                       for code in CELL_CONFIGURATIONS),
         f"perturbation    σ = {lat.sigma:.4g} ℓ, seed {lat.seed}, inside N = {lat.match_N}"
@@ -81,8 +82,19 @@ def _plot_lattice(args) -> int:
     fig = plot_lattice(lat, case.load.particle, case.load.direction, case.output.receivers,
                        spacing=case.medium.spacing, title=f"{case.name}: N = {lat.N}, {lat.n_particles} particles")
     out = Path(args.out) if args.out else case.directory / "lattice.png"
-    print(f"wrote {save_figure(fig, out)}")
+    written = save_figure(fig, out)
+    if not args.quiet:
+        print(f"wrote {written}")
     return 0
+
+
+def _lock_summary(nl) -> str:
+    """One line on the lock rule of a case's nonlinearity section."""
+    if nl.lock == "rigid":
+        return (f"rigid at d_min = {nl.lock_distance:g} d0, inelastic impact ({nl.impact}), released when the "
+                f"contact force turns tensile; hysteresis {nl.hysteresis:g}")
+    return (f"spring K_l = {nl.lock_stiffness_ratio:g} K_e at d_min = {nl.lock_distance:g} d0, anchored where each "
+            f"lock begins, released at ė ≥ 0; hysteresis {nl.hysteresis:g}")
 
 
 class _FarFieldProgress:
@@ -139,6 +151,8 @@ def _kernel(args) -> int:
     finally:
         progress.close()
     wall = time.perf_counter() - start
+    if args.quiet:
+        return 0
     if modal:
         print(f"modal fit N = {case.lattice.N}, ζ = {case.medium.damping_ratio:g}: {len(result.poles)} damped "
               f"oscillators ({result.blocks} Lanczos blocks) for 0 < t ≤ {result.t_window:g}; estimated error "
@@ -217,11 +231,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("plot-lattice", help="write a PNG of the lattice with Γ, weak clusters and the load")
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")
     p.add_argument("--out", help="PNG path (default: CASE/lattice.png)")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
     p.set_defaults(func=_plot_lattice)
     p = sub.add_parser("kernel", help="compute (or reuse) the case's far field: its modal fit (kernel = 'recursive') "
                                       "or its sampled kernels (kernel = 'direct')")
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", action="store_true", help="no progress bar or summary")
     p.set_defaults(func=_kernel)
     p = sub.add_parser("run", help="simulate a case in time and write CASE/results/NAME.nc")
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")

@@ -263,10 +263,11 @@ class LatticeDAE:
         Why the projection: a particle pressed into the wedge of two locked bonds (the loaded particle
         and its two lower neighbours) bounces between them under the one-sided law, each impact opening
         the other bond: an inelastic rocking whose alternating projections converge to the projection
-        onto both constraints (von Neumann). Measured on ``cases/nonlinear-N8-2MN`` to t = 100: 1056
-        events (1000 of them this rocking, every 0.003–0.007 in t ∈ [2.5, 4]) with the one-sided law,
-        52 events in the same 20 elements with the projection, and the same permanent displacement of
-        (0, 0) to 1e-4 and the same smallest triangle (0.645). After the projection, a locked element
+        onto both constraints (von Neumann). Measured on ``cases/nonlinear-N8-2MN`` to t = 100
+        (``python validation/lock_rules.py``): 948 events (nearly all this rocking, every 0.003–0.007
+        in t ∈ [2.5, 4]) with the one-sided law, 52 events in the same 20 elements with the
+        projection, and the same permanent displacement of (0, 0) to 1e-4 and the same smallest
+        triangle (0.645). After the projection, a locked element
         whose contact force turns tensile is released by its event, as any other.
         """
         locked = np.flatnonzero(self._rigid_locked(modes))

@@ -1615,7 +1615,8 @@ def add_validate_parser(subparsers):
 
 
 def run_validate(args) -> int:
-    """Entry point of ``hexbem validate``: writes the report, prints its path and headline numbers."""
+    """Entry point of ``hexbem validate``: writes the report, prints its path and headline numbers (nothing with
+    ``--quiet``); exit status 1 when a headline target is missed."""
     start = time.perf_counter()
     try:
         readme = validate(out=args.out, quick=args.quick, progress=not args.quiet)
@@ -1624,8 +1625,9 @@ def run_validate(args) -> int:
         return 130
     text = readme.read_text()
     head = text.split("## Headline numbers", 1)[-1].split("\n## ", 1)[0]
-    print(f"wrote {readme} in {(time.perf_counter() - start) / 60:.1f} min")
-    print(head.strip())
+    if not args.quiet:
+        print(f"wrote {readme} in {(time.perf_counter() - start) / 60:.1f} min")
+        print(head.strip())
     missed = [line for line in head.splitlines() if "**no**" in line and "(quick mode)" not in line]
     return 1 if missed else 0
 

@@ -90,9 +90,10 @@ Why rigid is the default (measured, README "The lock rule"): with the spring,
 release at ė ≥ 0 fires on the spring's own rebound and the load closes the contact
 again at once, so each contact chatters at the lock spring's period, and the
 anchor moves inwards at every re-lock; the issue-12 reproducer then logs 7318
-events and its bonds shorten to 0.74 d0. The rigid lock logs 362 events there,
-keeps every lock at d_min, and its impact loss is exact, so the energy balance
-closes to the integration error.
+events and its bonds shorten to 0.74 d0 (``cases/nonlinear-N8-1MN``: 2166 events,
+0.84 d0). The rigid lock logs 40 and 44 events there, keeps every lock at d_min,
+and its impact loss is exact, so the energy balance closes to the integration
+error (``python validation/lock_rules.py``).
 
 Transitions (Section 4.1, last paragraphs)
 ------------------------------------------

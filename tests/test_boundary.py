@@ -441,18 +441,50 @@ def test_appendix_phi_same_row(cfg):
 
 
 def test_appendix_zero_entries_and_interface_masses():
-    # Eqs. 63, 72, 75: corner (n_i != n_j) and bottom cells have no row above in the far field, so
-    # φ_1 = φ_2 = 0; and the s² coefficients of φ are the far-field masses M_F (1/3, 1/2, 2/3).
+    # Eqs. 63, 72, 75: at the corner (n_i != n_j) and bottom cells, φ_1 = φ_2 = 0: the far-field cell of
+    # the Γ particle lies wholly on the far side of every load on another row of Γ, so only the waves
+    # below the load (A_3) reach it. And the s² coefficients of φ are the far-field masses M_F (1/3, 1/2,
+    # 2/3). Checked on the package's far-field rows (far_field_matrices, the triangle rule's K_F and M_F
+    # of the triangles touching Γ) and far_field_masses, against the Appendix's φ.
     N = 5
+    mn, K, M, rows = bd.far_field_matrices(N)
+    K, M = K.tocsr(), M.tocsr()
+    gamma = geo.interface(N)
+    first_x = {1: 49, 2: 53, 3: 64, 4: 73, 5: 76, 6: 84, 7: 96}       # φ_x of the "+" mode, n_i != n_j
+    single = set()
     for cfg, mf in ((1, 1 / 3), (2, 1 / 2), (3, 2 / 3), (4, 1 / 2), (5, 2 / 3), (6, 1 / 2), (7, 1 / 3)):
         p = ap.config_particle(N, cfg)
-        idx = geo.interface(N).index(p)
+        idx = gamma.index(p)
+        i = rows[idx]
+        assert tuple(mn[i]) == p
+        # The masses: far_field_masses, the assembled M_F row, and the s² coefficient of the printed φ
+        # (ζ = 0 makes φ = M s² + b: the coefficient is (φ(2) − φ(1)) / 3).
+        eq = first_x[cfg]
+        phi = ap.CORRECTED.get(eq, ap.PHI[eq])
+        c2 = (phi(ap.Sym(2.0, 0.0, _KX, _KZ, _D)) - phi(ap.Sym(1.0, 0.0, _KX, _KZ, _D))) / 3
+        assert abs(c2 - mf) < 1e-14, eq
         assert abs(bd.far_field_masses(N)[idx] - mf) < 1e-15
-    for cfg in (3, 4, 5):
-        m, n = ap.config_particle(N, cfg)
-        above = [(m - 1, n - 1), (m + 1, n - 1)]
-        far_above = [q for q in above if not geo.in_near_field(np.array(q), N)]
-        assert far_above == [] or cfg in (3, 5)
+        for comp in (0, 1):
+            assert abs(M[2 * i + comp].sum() - mf) < 1e-15
+        # The particles the far-field rows of p couple to: its cell, rows n − 1 .. n + 1.
+        cols = np.union1d(K[2 * i:2 * i + 2].nonzero()[1], M[2 * i:2 * i + 2].nonzero()[1])
+        cell_rows = set(mn[np.unique(cols // 2), 1].tolist())
+        assert cell_rows <= {p[1] - 1, p[1], p[1] + 1} and p[1] + 1 in cell_rows
+        load_rows = {n for _, n in gamma if n != p[1]}
+        if min(cell_rows) >= max(load_rows):
+            single.add(cfg)
+            # The cell is reached by the waves below the load only: the package's rows applied to one such
+            # mode give the printed φ_3 (there is no φ_1, φ_2 to add).
+            q = ap.Sym(_S, ZETA, _KX, _KZ, _D)
+            field = ap.mode(_KX, q.E, _D, 1)
+            u = np.concatenate([field(int(a), int(b)) for a, b in mn])
+            R = (((1 + 2 * ZETA * _S) * K + _S**2 * M)[2 * i:2 * i + 2] @ u) / field(*p)[0]
+            eq_z = {3: 65, 4: 74, 5: 77}[cfg]
+            assert abs(R[0] - ap.PHI[eq](q)) < 1e-13 and abs(R[1] - ap.PHI[eq_z](q)) < 1e-13
+    # Exactly the corners and the bottom are such cells, and exactly they have no A_2 ("−") entry in the
+    # Appendix: the zero entries of Eqs. 63, 72 and 75.
+    minus = {cfg for cfg, _, role in ap.ROLES.values() if role == "-"}
+    assert single == {3, 4, 5} == set(range(1, 8)) - minus
 
 
 # --- bad input -----------------------------------------------------------------------------------

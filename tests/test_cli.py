@@ -4,6 +4,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from hexbem.cli import main
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
@@ -71,17 +73,92 @@ def test_modal_fit_shows_each_phase(tmp_path):
     assert "damped oscillators" in proc.stdout
 
 
-def test_run_quiet_on_a_fresh_bem_case_prints_nothing(tmp_path):
-    # The path scripts and batch jobs take: a bem case whose far field is not computed yet, --quiet, from
-    # another working directory. The far field's progress bar is disabled there (it crashed once on the
-    # attributes a disabled tqdm lacks); success prints nothing at all.
-    d = tmp_path / "fresh"
+# --- every command on a fresh case (nothing cached), from another working directory -------------------
+
+TINY = "[lattice]\nN = 3\n[time]\nend = 3.0\n[output]\nreceivers = [[0, 0]]\n"
+TINY_CASES = {"bem": TINY, "fixed": TINY + '[boundary]\nkind = "fixed"\nfixed_N = 5\n'}
+
+
+def _fresh(tmp_path, kind):
+    """A tiny case directory holding only case.toml, and an empty directory elsewhere to run from."""
+    d = tmp_path / f"fresh-{kind}"
     d.mkdir()
-    (d / "case.toml").write_text("[lattice]\nN = 3\n[time]\nend = 3.0\n[output]\nreceivers = [[0, 0]]\n")
+    (d / "case.toml").write_text(TINY_CASES[kind])
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
-    proc = subprocess.run([sys.executable, "-m", "hexbem.cli", "run", str(d), "--quiet"], capture_output=True,
-                          text=True, cwd=elsewhere)
+    return d, elsewhere
+
+
+def _hexbem(args, cwd):
+    return subprocess.run([sys.executable, "-m", "hexbem.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd)
+
+
+@pytest.mark.parametrize("kind, command", [
+    ("bem", "run"),
+    ("fixed", "run"),
+    ("bem", "kernel"),
+    ("bem", "plot-lattice"),
+    ("fixed", "plot-lattice"),
+])
+def test_quiet_on_a_fresh_case_prints_nothing(tmp_path, kind, command):
+    # The path scripts and batch jobs take: a case with nothing computed yet, --quiet, from another working
+    # directory. Success prints nothing at all (the far field's progress bar is disabled there: it crashed
+    # once on the attributes a disabled tqdm lacks) and writes nothing in the working directory.
+    d, elsewhere = _fresh(tmp_path, kind)
+    proc = _hexbem([command, d, "--quiet"], elsewhere)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == "" and proc.stderr == ""
-    assert (d / "results" / "fresh.nc").exists() and any((d / "kernels").iterdir())
+    assert not list(elsewhere.iterdir())
+    if command == "run":
+        assert (d / "results" / f"fresh-{kind}.nc").exists()
+        assert any((d / "kernels").iterdir()) if kind == "bem" else not (d / "kernels").exists()
+    elif command == "kernel":
+        assert [p.name for p in (d / "kernels").iterdir()] == ["modal-N3.nc"]
+    else:
+        assert (d / "lattice.png").exists()
+
+
+@pytest.mark.parametrize("kind", ["bem", "fixed"])
+def test_info_and_plot_lattice_on_a_fresh_case(tmp_path, kind):
+    # Neither takes --quiet: each prints its one result on stdout and nothing on stderr, computes no far
+    # field, and writes nothing but the figure (into the case directory, not the working directory).
+    d, elsewhere = _fresh(tmp_path, kind)
+    proc = _hexbem(["info", d], elsewhere)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert "near field      N = 3: 22 particles (12 free, 10 on Γ), 48 elements" in proc.stdout
+    expect = ("boundary        bem (inverse Laplace: dehoog, kernel recursive" if kind == "bem" else
+              "boundary        fixed (Γ of an N = 5 lattice held fixed)")
+    assert expect in proc.stdout
+    assert sorted(p.name for p in d.iterdir()) == ["case.toml"]
+    proc = _hexbem(["plot-lattice", d], elsewhere)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert proc.stdout == f"wrote {d / 'lattice.png'}\n"
+    assert (d / "lattice.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sorted(p.name for p in d.iterdir()) == ["case.toml", "lattice.png"]
+    assert not list(elsewhere.iterdir())
+
+
+def test_kernel_refuses_a_fixed_case(tmp_path):
+    d, elsewhere = _fresh(tmp_path, "fixed")
+    proc = _hexbem(["kernel", d, "--quiet"], elsewhere)
+    assert proc.returncode == 2 and proc.stdout == "" and "Traceback" not in proc.stderr
+    assert proc.stderr.startswith("hexbem: error: ") and "the case has no half-plane far field (kind = 'fixed'" \
+        in proc.stderr
+    assert sorted(p.name for p in d.iterdir()) == ["case.toml"]
+
+# `hexbem validate --quick --out DIR` is left out: README measures it at about 4 minutes on this machine
+# unloaded (its runs: N = 4 and 6 to t = 30, a fixed lattice N = 16), beyond a test's budget here; the report
+# itself is tested end to end on a tiny plan in tests/test_report.py. (Its --quiet turns the progress bars
+# off; it still prints the report's path and headline numbers.)
+
+
+def test_info_names_the_lock_rule(tmp_path, capsys):
+    assert main(["info", str(CASES / "nonlinear-N8-2MN")]) == 0
+    assert "lock            rigid at d_min = 0.9 d0, inelastic impact (projection)" in capsys.readouterr().out
+    d = tmp_path / "spring"
+    d.mkdir()
+    text = (CASES / "nonlinear-N8-2MN" / "case.toml").read_text()
+    (d / "case.toml").write_text(text.replace("enabled = true", 'enabled = true\nlock = "spring"', 1))
+    assert main(["info", str(d)]) == 0
+    assert "lock            spring K_l = 5 K_e" in capsys.readouterr().out

@@ -126,9 +126,17 @@ def test_band_maximum_and_surface_modes():
     # away from zero on w in (2, 3.5].
     assert abs(gr._band_maximum(361) - gr.W_MAX) < 1e-12
     theta = np.linspace(-np.pi, np.pi, 721)
+    # Measured: max_θ |G| = 20.65 at w = 2.02, falling with w (1.16 at 3.46); times √(w − 2) it is 2.92 at
+    # w = 2.02, falling to 1.40 at 3.46 (and 3.00 at w = 2.0001): the growth towards the band edge is the
+    # square-root branch point of the band edge, not a pole (a surface mode above the band would make
+    # |G| grow like 1/(w − w_s) and the scaled value blow up). Bounds: the measured 2.92 and 20.65 plus 10 %.
+    scaled = []
     for w in np.linspace(2.02, 3.5, 38):
         G = gr.chain_greens(theta, w, 0)[0, 0]
-        assert np.isfinite(G).all() and np.abs(G).max() < 1e3
+        assert np.isfinite(G).all()
+        scaled.append(np.abs(G).max() * np.sqrt(w - 2))
+    assert max(scaled) <= 1.1 * 2.92 and scaled[0] / np.sqrt(0.02) <= 1.1 * 20.65
+    assert np.all(np.diff(scaled) < 0)      # no bump: nothing resonates above the band
 
 
 def test_analytic_left_of_the_parabola():

@@ -21,6 +21,9 @@ from hexbem.case import load_case
 from hexbem.simulation import build_dae, simulate, to_dataset
 from hexbem.solver import integrate
 
+from invariants import (check_energy_balance, check_events_match_states, check_inversions_reported,
+                        check_locks_hold, check_radiated_energy)
+
 CASE = """
 [lattice]
 N = 4
@@ -58,44 +61,6 @@ def _case(tmp_path, name="case", lock="rigid", amplitude=2.0e6, direction=(0.0, 
     return load_case(d)
 
 
-def check_events_match_states(ds):
-    """Every change of an element's state between consecutive output times has logged events in that
-    interval, the first leaving the old state and the last arriving in the new one."""
-    state = ds.state.values
-    t = ds.time.values
-    ev_t, ev_el = ds.event_time.values, ds.event_element.values
-    ev_from, ev_to = ds.event_from.values, ds.event_to.values
-    for k in range(1, len(t)):
-        for el in np.flatnonzero(state[k] != state[k - 1]):
-            sel = (ev_el == el) & (ev_t > t[k - 1] - 1e-12) & (ev_t <= t[k] + 1e-12)
-            assert sel.any(), f"element {el} changed {state[k - 1, el]} → {state[k, el]} in ({t[k - 1]}, {t[k]}] " \
-                              f"with no event"
-            assert ev_from[sel][0] == state[k - 1, el] and ev_to[sel][-1] == state[k, el]
-    # Conversely, every logged event chain of an element is continuous: each starts where the last ended.
-    for el in np.unique(ev_el):
-        f, to = ev_from[ev_el == el], ev_to[ev_el == el]
-        assert f[0] == rh.STICK and np.all(f[1:] == to[:-1])
-
-
-def check_locks_hold(ds, case, n_relock_bound=1000):
-    """No BKV element is shorter than d_min (1 − h)^n, n the number of its re-locks (each lock may begin
-    up to h d_lock inside the last one), here bounded by ``n_relock_bound``: no particle passes through
-    a particle it is bonded to."""
-    d_min = case.nonlinearity.lock_distance
-    h = case.nonlinearity.hysteresis
-    nonlinear = np.flatnonzero((ds.state.values != 0).any(axis=0))
-    if nonlinear.size:
-        shortest = float(ds.element_min_length_ratio.values[nonlinear].min())
-        # 1e-6: IDA's tolerance on the constraint d = d_lock (rtol 1e-8 of d, with margin).
-        assert shortest >= d_min * (1 - h) ** n_relock_bound - 1e-6, shortest
-
-
-def check_inversions_reported(ds):
-    """A run with an inverted triangle says so (with the triangle and the time); one without, does not."""
-    inverted = ds.attrs["inverted_triangles"]
-    assert (inverted > 0) == (ds.attrs["min_area_ratio"] < 0) == ("interpenetration_warning" in ds.attrs)
-
-
 AMPLITUDES = [1.0e6, 2.0e6, 3.0e6, 4.0e6]
 # Into the ground, along the surface and obliquely into the ground: the loads that compress, where locks form.
 DIRECTIONS = [(0.0, 1.0), (1.0, 0.0), (0.6, 0.8)]
@@ -126,8 +91,9 @@ def test_physics_at_every_amplitude_and_direction(runs, amplitude, direction):
     check_events_match_states(ds)
     # The balance closes to the integration error: measured ≤ 37 rtol over these twelve runs (4 MN into
     # the ground the largest; each event restarts IDA at first order); 100 rtol leaves a margin of 2.7.
-    assert ds.attrs["energy_balance_residual"] <= 100 * case.solver.rtol
+    check_energy_balance(ds, case.solver.rtol, factor=100)
     assert "energy_warning" not in ds.attrs
+    check_radiated_energy(ds)
 
 
 def test_locks_happen_and_stay_bounded(runs):
@@ -207,4 +173,4 @@ def test_spring_lock_keeps_the_balance(tmp_path):
     assert hist.complete, hist.message
     assert (ds.event_to.values == rh.LOCK).sum() > 0
     check_events_match_states(ds)
-    assert ds.attrs["energy_balance_residual"] <= 100 * case.solver.rtol
+    check_energy_balance(ds, case.solver.rtol, factor=100)

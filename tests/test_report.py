@@ -242,15 +242,65 @@ def test_laplace_figures(tmp_path):
     _png(F.fig8_laplace(omega, u, u + 1e-15, receiver=(8, 4), medium=SOIL), tmp_path, "f8.png")
 
 
+def _lines(ax):
+    """An axes' labelled lines: label → (x, y)."""
+    return {line.get_label(): (np.asarray(line.get_xdata(), float), np.asarray(line.get_ydata(), float))
+            for line in ax.lines if not line.get_label().startswith("_")}
+
+
+def _rel(a, b):
+    """|a − b| / max|b| per component, by hand (floored like the figures' log panels)."""
+    return np.maximum(np.abs(a - b) / np.abs(b).max(axis=0), F.FLOOR)
+
+
 def test_time_figures(tmp_path):
     t = np.linspace(0, 30, 301)
     u = np.stack([np.sin(t) * np.exp(-t / 10), np.cos(t) * np.exp(-t / 10)], axis=1)
-    curves = {"half-plane": (t, u), "bem": (t, u + 1e-8), "fixed": (t[:200], u[:200] + 1e-6)}
-    _png(F.fig9_time(t, curves, "half-plane", medium=SOIL, t_reflect=20.0, windows={"fixed": 20.0}), tmp_path,
-         "f9.png")
+    rng = np.random.default_rng(9)
+    bem = u + 1e-8 * rng.normal(size=u.shape)
+    fixed = u[:200] + 1e-6 * rng.normal(size=(200, 2))
+    curves = {"half-plane": (t, u), "bem": (t, bem), "fixed": (t[:200], fixed)}
+    plot = F.fig9_time(t, curves, "half-plane", medium=SOIL, t_reflect=20.0, windows={"fixed": 20.0})
+    _png(plot, tmp_path, "f9.png")
+    # The plotted data: (a) u_x and (b) u_z of every curve, on its own times; (c) each non-reference curve's
+    # |u − u_ref| / max|u_ref| per component, the fixed lattice only up to its window t ≤ 20 (and only
+    # where it has data: t ≤ 19.9).
+    for k in (0, 1):
+        lines = _lines(plot.figure.axes[k])
+        for label, (ti, ui) in curves.items():
+            np.testing.assert_array_equal(lines[label][0], ti)
+            np.testing.assert_array_equal(lines[label][1], ui[:, k])
+    diff = _lines(plot.figure.axes[2])
+    for k, comp in enumerate("xz"):
+        x, y = diff[f"{comp}: |bem − half-plane| / max|half-plane|"]
+        np.testing.assert_array_equal(x, t)
+        np.testing.assert_allclose(y, _rel(bem, u)[:, k], rtol=1e-12)
+        x, y = diff[f"{comp}: |fixed − half-plane| / max|half-plane|"]
+        np.testing.assert_array_equal(x, t[t <= 20.0])
+        np.testing.assert_allclose(y[:200], _rel(fixed, u[:200])[:, k], rtol=1e-12)
+        assert np.isnan(y[200:]).all()
+    # The caption's numbers are these data's relative L2 differences, by hand.
+    l2_bem = np.linalg.norm(bem - u) / np.linalg.norm(u)
+    l2_fixed = np.linalg.norm(fixed - u[:200]) / np.linalg.norm(u[:200])
+    assert f"*bem* against *half-plane*: relative L2 {l2_bem:.1e} over t ≤ 30.0 (met)" in plot.caption
+    assert f"*fixed* against *half-plane*: relative L2 {l2_fixed:.1e} over t ≤ 19.9 (met)" in plot.caption
     small = {"1 MN": (t, u), "2 MN": (t, 2 * u)}
     large = {"1 MN": (t[:250], u[:250] * (1 + 1e-5)), "2 MN": (t, 2 * u + 1e-7)}
-    _png(F.fig_nonlinear_receiver(small, large, (0, 0), 8, 12, medium=SOIL, number=11), tmp_path, "f11.png")
+    plot = F.fig_nonlinear_receiver(small, large, (0, 0), 8, 12, medium=SOIL, number=11)
+    _png(plot, tmp_path, "f11.png")
+    # (a) u_x of all four curves (the caption test checks (b)); (c) the difference on the common times.
+    ux = _lines(plot.figure.axes[0])
+    for data, N in ((small, 8), (large, 12)):
+        for amp, (ti, ui) in data.items():
+            np.testing.assert_array_equal(ux[f"N = {N}, {amp}"][0], ti)
+            np.testing.assert_array_equal(ux[f"N = {N}, {amp}"][1], ui[:, 0])
+    diff = _lines(plot.figure.axes[2])
+    for k, comp in enumerate("xz"):
+        x, y = diff[f"1 MN, {comp}"]
+        np.testing.assert_allclose(x, t[:250], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(y, _rel(u[:250], u[:250] * (1 + 1e-5))[:, k], rtol=1e-9)
+        x, y = diff[f"2 MN, {comp}"]
+        np.testing.assert_allclose(y, _rel(2 * u, 2 * u + 1e-7)[:, k], rtol=1e-6)
 
 
 def test_deformed_and_energy_figures(tmp_path):
@@ -265,11 +315,51 @@ def test_deformed_and_energy_figures(tmp_path):
     _png(p, tmp_path, "f13.png")
     t = np.linspace(0, 10, 101)
     ds = _ds(t, lambda t, k: np.stack([0 * t, 0 * t], axis=1))
-    _png(F.fig14_energy({"1 MN": [("N = 8", ds), ("N = 12", ds)], "2 MN": [("N = 8", ds)]}, medium=SOIL),
-         tmp_path, "f14.png")
+    other = ds.copy(deep=True)                    # a second run, different in every energy
+    for name, f in (("energy_kinetic", 1.3), ("energy_stored", 0.6), ("energy_dissipated", 1.1),
+                    ("energy_radiated", 0.8), ("work_input", 1.05)):
+        other[name] = other[name] * f
+    groups = {"1 MN": [("N = 8", ds), ("N = 12", other)], "2 MN": [("N = 8", other)]}
+    plot = F.fig14_energy(groups, medium=SOIL)
+    _png(plot, tmp_path, "f14.png")
+    # The plotted data, per amplitude column: top, each run's E_kin + E_stored; bottom, each run's W, and the
+    # first run's E_kin + E_stored, dissipated and radiated (the later runs' dashed lines are unlabelled).
+    assert_plotted_energies(plot.figure, groups)
     _png(F.fig_convergence([{"name": "rtol", "values": [1e-5, 1e-7], "errors": [1e-4, 1e-7], "default": 1e-7,
                              "wall": [1.0, 2.0]}, {"name": "kernel_dt", "values": [0.1, 0.05], "errors": [0, 1e-8]}]),
          tmp_path, "fconv.png")
+
+
+def assert_plotted_energies(fig, groups):
+    """Fig. 14's lines are the runs' energies: top row E_kin + E_stored per run, bottom row the balance terms."""
+    axes = np.asarray(fig.axes[:2 * len(groups)]).reshape(-1)
+    # Figure.subplots(2, cols) puts the axes row by row: the top row first, then the bottom row.
+    top_row, bottom_row = axes[:len(groups)], axes[len(groups):]
+    for top, bottom, (amp, runs) in zip(top_row, bottom_row, groups.items()):
+        assert amp in top.get_title() and amp in bottom.get_title()
+        tl, bl = top.get_lines(), bottom.get_lines()
+        assert [line.get_label() for line in tl] == [label for label, _ in runs]
+        for line, (label, ds) in zip(tl, runs):
+            np.testing.assert_array_equal(line.get_xdata(), ds.time.values)
+            np.testing.assert_array_equal(line.get_ydata(), ds.energy_kinetic.values + ds.energy_stored.values)
+        labelled = _lines(bottom)
+        first_label, first = runs[0]
+        expect = {f"work input W, {first_label}": first.work_input.values,
+                  f"kinetic + stored, {first_label}": first.energy_kinetic.values + first.energy_stored.values,
+                  f"dissipated, {first_label}": first.energy_dissipated.values,
+                  f"radiated through Γ, {first_label}": first.energy_radiated.values}
+        expect.update({f"work input W, {label}": ds.work_input.values for label, ds in runs[1:]})
+        for label, values in expect.items():
+            np.testing.assert_array_equal(labelled[label][1], values)
+        # Per run four curves, in the order W, total, dissipated, radiated (plus one empty legend entry).
+        drawn = [line for line in bl if len(line.get_xdata())]
+        assert len(drawn) == 4 * len(runs)
+        for j, (label, ds) in enumerate(runs):
+            for line, values in zip(drawn[4 * j:4 * j + 4],
+                                    (ds.work_input.values, ds.energy_kinetic.values + ds.energy_stored.values,
+                                     ds.energy_dissipated.values, ds.energy_radiated.values)):
+                np.testing.assert_array_equal(line.get_xdata(), ds.time.values)
+                np.testing.assert_array_equal(line.get_ydata(), values)
 
 
 def _fig13_panel(lat, final_uz, label):
@@ -361,13 +451,15 @@ def _tiny_plan() -> R.Plan:
                   confined=("1 MN",))
 
 
-def _stub_figures(monkeypatch, dpi=None):
+def _stub_figures(monkeypatch, dpi=None, record=None):
     """Replace PNG rendering at 150 dpi (seconds per figure on a loaded 2-core machine) by a low-resolution
-    PNG (``dpi``) or, without ``dpi``, a stub file."""
+    PNG (``dpi``) or, without ``dpi``, a stub file; ``record`` (a dict) collects the figures by file name."""
     import hexbem.plots
 
     def save(fig, path):
         path = Path(path)
+        if record is not None:
+            record[path.name] = fig
         path.parent.mkdir(parents=True, exist_ok=True)
         if dpi:
             fig.savefig(path, dpi=dpi)
@@ -393,10 +485,12 @@ def counted(monkeypatch):
 
 def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatch):
     out = tmp_path / "report"
-    _stub_figures(monkeypatch, dpi=30)
+    figures = {}
+    _stub_figures(monkeypatch, dpi=30, record=figures)
     readme = R.validate(out=out, plan=_tiny_plan(), progress=False)
     text = readme.read_text()
     first = len(counted)
+    _check_figures_plot_the_runs(figures, out / "runs")
     # linear bem + fixed, the linear bem run with the recursive far field, 4 nonlinear bem, 2 nonlinear
     # fixed, the convergence reference (a tight fixed lattice: with the finite far field it is the same
     # system) and the run without drift feedback (stabilization 0); the convergence points at the default
@@ -447,6 +541,45 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     assert R.main(["summary", str(a)]) == 0
     printed = capsys.readouterr().out
     assert "(0,0): rel. L2 =" in printed and "energy-balance residual" in printed
+
+
+def _at(ds, particle):
+    """Displacement history (time, 2) of particle (m, n) of a results file, by hand."""
+    k = int(np.flatnonzero((ds.m.values == particle[0]) & (ds.n.values == particle[1]))[0])
+    return ds.displacement.values[:, k, :]
+
+
+def _check_figures_plot_the_runs(figures, runs):
+    """The report's Figs. 9, 11, 12 and 14 draw the data of the runs' results files (the tiny plan: N = 2 and
+    3, receivers (0, 0) and (1, 1), fixed lattice N = 6, 1 and 2 MN)."""
+    # Fig. 9: the bem and fixed-lattice curves are those runs' u_x, u_z at the second receiver, (1, 1).
+    lin = {"BKV lattice on IDA (bem, N = 2)": read_dataset(runs / "linear-bem.nc"),
+           "fixed lattice N = 6": read_dataset(runs / "linear-fixed6.nc")}
+    for k in (0, 1):
+        lines = _lines(figures["fig09-time-linear.png"].axes[k])
+        for label, ds in lin.items():
+            np.testing.assert_array_equal(lines[label][0], ds.time.values)
+            np.testing.assert_array_equal(lines[label][1], _at(ds, (1, 1))[:, k])
+    # Figs. 11 and 12: each N and amplitude is the nonlinear bem run's displacement at (0, 0) resp. (1, 1).
+    amps = ("1 MN", "2 MN")
+    nl = {(N, amp): read_dataset(runs / f"nonlinear-N{N}-{amp.replace(' ', '')}-bem.nc") for N in (2, 3)
+          for amp in amps}
+    for name, receiver in (("fig11-nonlinear-0-0.png", (0, 0)), ("fig12-nonlinear-1-1.png", (1, 1))):
+        fig = figures[name]
+        for k in (0, 1):
+            lines = _lines(fig.axes[k])
+            assert len(lines) == 4
+            for (N, amp), ds in nl.items():
+                np.testing.assert_array_equal(lines[f"N = {N}, {amp}"][0], ds.time.values)
+                np.testing.assert_array_equal(lines[f"N = {N}, {amp}"][1], _at(ds, receiver)[:, k])
+        diff = _lines(fig.axes[2])
+        for amp in amps:
+            a, b = _at(nl[(2, amp)], receiver), _at(nl[(3, amp)], receiver)
+            for k, comp in enumerate("xz"):
+                np.testing.assert_allclose(diff[f"{amp}, {comp}"][1], _rel(a, b)[:, k], rtol=1e-12)
+    # Fig. 14: the energies of the nonlinear bem runs, N = 2 solid and N = 3 dashed, per amplitude.
+    assert_plotted_energies(figures["fig14-energy.png"],
+                            {amp: [(f"N = {N}", nl[(N, amp)]) for N in (2, 3)] for amp in amps})
 
 
 def test_code_change_invalidates(tmp_path, counted, monkeypatch):
@@ -501,3 +634,20 @@ def test_variants_share_one_kernel_file(tmp_path):
     shipped = case("x")
     shipped.directory = CASES / "linear-N8"
     assert runner._link_kernel(shipped) is None
+
+
+def test_validate_cli_quiet_prints_nothing(tmp_path, capsys, monkeypatch):
+    # `hexbem validate --quick --quiet` from another working directory, nothing cached: the report is
+    # written and nothing is printed; the exit status says whether a headline target was missed.
+    _stub_figures(monkeypatch)
+    monkeypatch.setattr(R, "quick_plan", _tiny_plan)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    monkeypatch.chdir(elsewhere)
+    from hexbem.cli import main
+
+    rc = main(["validate", "--quick", "--quiet", "--out", str(tmp_path / "report")])
+    out, err = capsys.readouterr()
+    assert out == "" and err == ""
+    head = (tmp_path / "report" / "README.md").read_text().split("## Headline numbers", 1)[1].split("\n## ", 1)[0]
+    assert rc == (1 if any("**no**" in line and "(quick mode)" not in line for line in head.splitlines()) else 0)

@@ -2,6 +2,7 @@
 
 import netCDF4
 import numpy as np
+import pytest
 import xarray as xr
 
 from hexbem.results import make_dataset, read_dataset, write_dataset
@@ -49,9 +50,14 @@ def test_failed_write_leaves_old_file(tmp_path, monkeypatch):
         raise OSError("disk full")
 
     monkeypatch.setattr(xr.Dataset, "to_netcdf", boom)
-    try:
-        write_dataset(_example(), path)
-    except OSError:
-        pass
+    changed = _example()
+    changed["displacement"] = changed.displacement + 1.0
+    # The failure reaches the caller (a run must not believe its results were written) ...
+    with pytest.raises(OSError, match="disk full"):
+        write_dataset(changed, path)
+    # ... and the old file is intact, byte for byte, with no temporary left beside it.
     assert path.read_bytes() == before and sorted(p.name for p in tmp_path.iterdir()) == ["run.nc"]
-    assert read_dataset(path).displacement.shape == (5, 3, 2)
+    monkeypatch.undo()
+    back = read_dataset(path)
+    np.testing.assert_array_equal(back.displacement.values, _example().displacement.values)
+    assert back.attrs["case"] == "x" and back.attrs["complete"] == 1

@@ -1,8 +1,11 @@
-"""Time-domain runs on IDA with a fixed far edge: events, energy balance, a modal reference, results files."""
+"""Time-domain runs on IDA: events, energy balance and the physical invariants (tests/invariants.py) of the
+nonlinear runs, fixed and bem; a modal reference; results files; the refusals (max_events, event storm, an
+IDA failure), each leaving a partial result marked incomplete."""
 
 import collections
 import subprocess
 import sys
+import textwrap
 
 import numpy as np
 import pytest
@@ -12,7 +15,12 @@ from scipy.integrate import solve_ivp
 
 from hexbem import assembly
 from hexbem.case import load_case
+from hexbem.model import LatticeDAE
 from hexbem.simulation import build_dae, energy_balance, simulate
+from hexbem.solver import integrate
+
+from invariants import (check_energy_balance, check_events_match_states, check_inversions_reported,
+                        check_locks_hold, check_radiated_energy)
 
 NONLINEAR = """
 [lattice]
@@ -68,9 +76,30 @@ def _case(tmp_path, text, name="case"):
 
 
 @pytest.fixture(scope="module")
-def nonlinear_run(tmp_path_factory):
-    case = _case(tmp_path_factory.mktemp("nl"), NONLINEAR.format(rtol=1e-7))
-    return simulate(case)
+def nonlinear_case(tmp_path_factory):
+    return _case(tmp_path_factory.mktemp("nl"), NONLINEAR.format(rtol=1e-7))
+
+
+@pytest.fixture(scope="module")
+def nonlinear_run(nonlinear_case):
+    return simulate(nonlinear_case)
+
+
+def _check_physics(case, ds, hist, factor):
+    """The physical invariants of a complete nonlinear run (tests/invariants.py)."""
+    assert hist.complete, hist.message
+    check_events_match_states(ds)
+    check_locks_hold(ds, case)
+    check_inversions_reported(ds)
+    check_energy_balance(ds, case.solver.rtol, factor=factor)
+    check_radiated_energy(ds)
+
+
+def test_nonlinear_run_physics(nonlinear_case, nonlinear_run):
+    ds, hist = nonlinear_run
+    # Measured residual 8.5e-7 = 8.5 rtol at rtol 1e-7: 100 rtol leaves a margin of 12.
+    _check_physics(nonlinear_case, ds, hist, factor=100)
+    assert ds.attrs["inverted_triangles"] == 0 and float(ds.energy_radiated.values.max()) == 0.0
 
 
 def test_all_four_transitions_are_logged(nonlinear_run):
@@ -91,10 +120,13 @@ def test_all_four_transitions_are_logged(nonlinear_run):
 def test_energy_balance_converges_with_tolerance(tmp_path, nonlinear_run):
     ds, _ = nonlinear_run
     coarse = energy_balance(ds)
-    fine_ds, _ = simulate(_case(tmp_path, NONLINEAR.format(rtol=1e-9), "fine"))
+    fine_case = _case(tmp_path, NONLINEAR.format(rtol=1e-9), "fine")
+    fine_ds, fine_hist = simulate(fine_case)
     fine = energy_balance(fine_ds)
-    # The balance holds to integration error: it must shrink as rtol does (measured 2.5e-6 at 1e-7),
-    # and at rtol = 1e-9 be small in absolute terms.
+    # Measured 1.5e-8 = 15 rtol at rtol 1e-9: 100 rtol leaves a margin of 7.
+    _check_physics(fine_case, fine_ds, fine_hist, factor=100)
+    # The balance holds to integration error: it must shrink as rtol does (measured 8.5e-7 at 1e-7,
+    # 1.5e-8 at 1e-9), and at rtol = 1e-9 be small in absolute terms.
     assert fine < 1e-6 and fine < 0.2 * coarse
     assert ds.energy_dissipated.values[-1] > 0.3 * ds.work_input.values[-1]   # the friction/lock runs dissipate
 
@@ -192,3 +224,120 @@ def test_interrupted_run_keeps_what_it_computed(tmp_path):
     assert not hist.complete and "interrupted" in hist.message
     assert ds.attrs["complete"] == 0 and float(ds.time[-1]) == pytest.approx(2.0)
     assert np.isfinite(ds.displacement.values).all()
+
+
+# --- a nonlinear bem run: the same invariants, and a passive far field ---------------------------------
+
+BEM_NONLINEAR = NONLINEAR.replace('[boundary]\nkind = "fixed"\nfixed_N = 6\n', "").format(rtol=1e-8)
+
+
+def test_bem_nonlinear_run_physics(tmp_path):
+    # The far field through the boundary equation (default: the recursive modal fit of the half-plane),
+    # N = 4, 2 MN into the ground, to t = 20 (measured 4–16 s on a busy 2-core machine, the fit included).
+    case = _case(tmp_path, BEM_NONLINEAR, "bem")
+    assert case.boundary.kind == "bem" and case.boundary.kernel == "recursive"
+    ds, hist = simulate(case)
+    # Measured residual 1.0e-7 to 2.2e-7 (10–22 rtol; it varies with the BLAS threading of the modal fit):
+    # 100 rtol leaves a margin of 4.5.
+    _check_physics(case, ds, hist, factor=100)
+    # Not vacuous: events, locks, and a real flux into the far field (measured 15 % of max W by t = 20).
+    assert (ds.event_to.values == 2).sum() > 0
+    assert ds.energy_radiated.values[-1] > 0.05 * np.abs(ds.work_input.values).max()
+
+
+# --- refusals: each stops the run, keeps what it computed and says why ---------------------------------
+
+def _nonlinear_short(tmp_path, name, extra_solver=""):
+    """The nonlinear fixed case to t = 6 (events from t = 1.54 on), rtol 1e-7."""
+    text = NONLINEAR.format(rtol=1e-7).replace("end = 20.0", "end = 6.0")
+    return _case(tmp_path, text.replace("[solver]\n", "[solver]\n" + extra_solver), name)
+
+
+def _integrate(case, **kwargs):
+    dae, lat, particles, elements = build_dae(case)
+    t_out = np.arange(1, int(round(case.time.end / case.time.output_interval)) + 1) * case.time.output_interval
+    return integrate(dae, t_out, rtol=case.solver.rtol, atol=case.solver.atol, stops=(case.pulse().duration,),
+                     **kwargs)
+
+
+def _cli(args, cwd, code=None):
+    """``hexbem ARGS`` in a subprocess; with ``code``, that Python runs first (a monkeypatch)."""
+    prog = textwrap.dedent(code or "") + "\nimport sys\nfrom hexbem.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+    return subprocess.run([sys.executable, "-c", prog, *map(str, args)], capture_output=True, text=True, cwd=cwd)
+
+
+def _assert_partial_file(path, message):
+    with xr.open_dataset(path) as back:
+        assert back.attrs["complete"] == 0 and message in back.attrs["status"]
+        assert np.isfinite(back.displacement.values).all()
+        return back.time.values.copy()
+
+
+def test_max_events_refusal(tmp_path):
+    # max_events = 3: the 4th event (t = 3.32) stops the run; the 7 output times up to t = 3 are kept.
+    case = _nonlinear_short(tmp_path, "maxev", "max_events = 3\n")
+    assert case.solver.max_events == 3
+    ds, hist = simulate(case)
+    assert not hist.complete and "max_events = 3" in hist.message
+    assert ds.attrs["complete"] == 0 and "max_events = 3" in ds.attrs["status"]
+    assert len(ds.event) == 4 and float(ds.time[-1]) == pytest.approx(3.0)
+    check_events_match_states(ds)
+    # The CLI: non-zero exit, a partial file marked complete = 0, and stderr says so.
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    proc = _cli(["run", case.directory, "--quiet"], elsewhere)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stdout == "" and "Traceback" not in proc.stderr
+    assert "hexbem: run stopped: more than max_events = 3" in proc.stderr and "(marked incomplete)" in proc.stderr
+    out = case.directory / "results" / "maxev.nc"
+    assert str(out) in proc.stderr
+    t = _assert_partial_file(out, "max_events = 3")
+    assert t[-1] == pytest.approx(3.0) and not list(elsewhere.iterdir())
+
+
+def test_event_storm_refusal(tmp_path):
+    # More than 2 events within 10 time units is a "storm" here: the 3rd event (t = 2.94) stops the run.
+    case = _nonlinear_short(tmp_path, "storm")
+    hist = _integrate(case, storm_limit=2, storm_window=10.0)
+    assert not hist.complete
+    assert "event storm" in hist.message and "more than 2 events within 10" in hist.message
+    assert len(hist.event_time) == 3 and hist.event_time[-1] == pytest.approx(2.9397, abs=1e-3)
+    assert hist.time and hist.time[-1] == pytest.approx(2.5) and hist.stats["events"] == 3
+    # The default window (200 events in 1e-6) lets the same case run through.
+    assert _integrate(case).complete
+
+
+# The residual turns NaN after t = 2: IDA's corrector cannot converge and IDA gives up.
+NAN_AFTER_2 = """
+import numpy as np
+import hexbem.model
+_residual = hexbem.model.LatticeDAE.residual
+def residual(self, t, *args, **kwargs):
+    r = _residual(self, t, *args, **kwargs)
+    return r * np.nan if t > 2.0 else r
+hexbem.model.LatticeDAE.residual = residual
+"""
+
+
+def test_solver_failure_is_reported(tmp_path, monkeypatch):
+    case = _nonlinear_short(tmp_path, "nan")
+    real = LatticeDAE.residual
+
+    def residual(self, t, *args, **kwargs):
+        r = real(self, t, *args, **kwargs)
+        return r * np.nan if t > 2.0 else r
+
+    monkeypatch.setattr(LatticeDAE, "residual", residual)
+    hist = _integrate(case)
+    assert not hist.complete and hist.message.startswith("IDA failed at t = 2")
+    assert hist.time[-1] == pytest.approx(2.0) and np.isfinite(np.array(hist.y)).all()
+    monkeypatch.undo()
+    # The CLI: exit status 1, the partial file marked complete = 0, the reason on stderr.
+    proc = _cli(["run", case.directory, "--quiet"], tmp_path, code=NAN_AFTER_2)
+    assert proc.returncode == 1, proc.stderr
+    # (SUNDIALS itself prints its "[IDAHandleFailure, Error: -4] ..." line on stdout; hexbem's report is on stderr.)
+    assert proc.stdout.strip() == "" or proc.stdout.strip().startswith("[IDAHandleFailure")
+    assert "Traceback" not in proc.stderr
+    assert "hexbem: run stopped: IDA failed at t = 2" in proc.stderr and "(marked incomplete)" in proc.stderr
+    t = _assert_partial_file(case.directory / "results" / "nan.nc", "IDA failed")
+    assert t[-1] == pytest.approx(2.0)
