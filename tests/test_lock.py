@@ -76,6 +76,8 @@ def runs(tmp_path_factory):
     return out
 
 
+# The twelve runs of the matrix take about a minute: behind the `slow` marker, which CI still runs.
+@pytest.mark.slow
 @pytest.mark.parametrize("amplitude", AMPLITUDES)
 @pytest.mark.parametrize("direction", DIRECTIONS)
 def test_physics_at_every_amplitude_and_direction(runs, amplitude, direction):
@@ -96,6 +98,7 @@ def test_physics_at_every_amplitude_and_direction(runs, amplitude, direction):
     check_radiated_energy(ds)
 
 
+@pytest.mark.slow
 def test_locks_happen_and_stay_bounded(runs):
     # Every amplitude locks somewhere (the test above is not vacuous), and no run chatters: measured at
     # most 129 events in these runs (20 time units), against 2486 at 3 MN with the one-sided impact.
