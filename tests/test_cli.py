@@ -159,6 +159,7 @@ def test_info_names_the_lock_rule(tmp_path, capsys):
     d = tmp_path / "spring"
     d.mkdir()
     text = (CASES / "nonlinear-N8-2MN" / "case.toml").read_text()
-    (d / "case.toml").write_text(text.replace("enabled = true", 'enabled = true\nlock = "spring"', 1))
+    assert 'lock = "rigid"' in text
+    (d / "case.toml").write_text(text.replace('lock = "rigid"', 'lock = "spring"', 1))
     assert main(["info", str(d)]) == 0
     assert "lock            spring K_l = 5 K_e" in capsys.readouterr().out

@@ -66,6 +66,10 @@ def case_text(name: str) -> str:
 
 
 def with_rule(text: str, rule: str) -> str:
+    """The case text with the rule's keys set in [nonlinearity] (replacing the case's own lock keys)."""
+    lines = [line for line in text.splitlines(keepends=True)
+             if line.split("=")[0].strip() not in RULES[rule] and line.split("=")[0].strip() not in ("lock", "impact")]
+    text = "".join(lines)
     keys = "".join(f'{k} = "{v}"\n' for k, v in RULES[rule].items())
     return text.replace("[nonlinearity]\n", "[nonlinearity]\n" + keys, 1)
 
