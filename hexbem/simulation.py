@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import geometry as geo, rheology as rh
+from . import diagnostics as diag, geometry as geo, rheology as rh
 from .convolution import HistoryConvolution, ModalConvolution
 from .farfield import FarFieldInterface, finite_far_field_kernel, finite_far_field_modes
 from .model import LatticeDAE, element_constants
@@ -129,9 +129,7 @@ def simulate(case, t_end: float | None = None, progress=None, kernel_progress=No
 def energy_balance(ds) -> float:
     """max |W_in − (kinetic + stored + dissipated + radiated)| / max |W_in| over the run's output times: the
     largest absolute value of :func:`hexbem.diagnostics.balance_residual_series`."""
-    from .diagnostics import balance_residual_series
-
-    return float(np.abs(balance_residual_series(ds)).max())
+    return float(np.abs(diag.balance_residual_series(ds)).max())
 
 
 def to_dataset(case, dae, lat, particles, elements, hist):
@@ -201,8 +199,6 @@ def to_dataset(case, dae, lat, particles, elements, hist):
         attrs["far_field_N"] = case.boundary.far_field_N
     # What the run did to the medium (hexbem.diagnostics), over the output times: the near-field triangles
     # (all three vertices among ``particles``) in the local particle numbering, and the elements' d/d0.
-    from . import diagnostics as diag
-
     local_of = np.full(lat.n_particles, -1)
     local_of[particles] = np.arange(len(particles))
     triangles = local_of[lat.triangles[(local_of[lat.triangles] >= 0).all(axis=1)]]

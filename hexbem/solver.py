@@ -163,6 +163,7 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
         """
         rootinfo = np.asarray(rootinfo)
         for _ in range(max_rounds):
+            opened = np.zeros(B, int)      # locks an impact opens (one-sided impact law): released next
             if rootinfo.any():
                 e, edot, epsB, d = dae.element_kinematics(y[:n_dae])
                 sw = rh.apply_roots(modes.state, modes.sigma, rootinfo, e, edot, epsB, d, dae.params,
@@ -170,11 +171,10 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
                 modes.state[:], modes.sigma[:], modes.d_lock[:] = sw.state, sw.sigma, sw.d_lock
                 log(t, sw)
                 hist.lock_dissipated += float(sw.dissipated.sum())
-                held = np.zeros(B, int)
                 if dae.params.rigid and np.any((sw.new_state == rh.LOCK) & (sw.old_state != rh.LOCK)):
                     y[:n_dae], lost, released = dae.impact(y[:n_dae], modes)
                     hist.lock_dissipated += lost
-                    held[released] = 1          # tensile impulse: not held, released below
+                    opened[released] = 1
                 hist.lock_dissipated_at.append((t, hist.lock_dissipated))
                 if counters["events"] > max_events:
                     raise SimulationError(f"more than max_events = {max_events} state events by t = {t:.6g}")
@@ -182,13 +182,11 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
                     raise SimulationError(f"event storm at t = {t:.6g}: more than {storm_limit} events within "
                                           f"{storm_window:g} (chattering elements "
                                           f"{sorted(set(hist.event_element[-storm_limit:]))[:8]})")
-            else:
-                held = np.zeros(B, int)
             y, yp = consistent(t, y)
             if not B:
                 return y, yp
             rootinfo = rh.due_rootinfo(dae.events(t, y[:n_dae], yp[:n_dae], modes))
-            rootinfo.reshape(B, rh.N_SLOTS)[:, 0] |= held
+            rootinfo.reshape(B, rh.N_SLOTS)[:, 0] |= opened
             if not rootinfo.any():
                 return y, yp
         raise SimulationError(f"the transitions at t = {t:.6g} did not settle in {max_rounds} rounds")
