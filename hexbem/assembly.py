@@ -1,4 +1,4 @@
-"""Mass, stiffness and damping matrices by the triangle rule (CONVENTIONS §3).
+"""Mass, stiffness and damping matrices by the triangle rule (hexbem.conventions §3).
 
 Each triangle gives 1/6 of the particle mass to each vertex and half an
 element to each of its three edges. Assembly loops over the three local
@@ -6,7 +6,7 @@ edges of a triangle, vectorised over all triangles at once, into COO data, in
 the manner of scikit-fem's bilinear-form assembly.
 
 Dofs interleave as [x0, z0, x1, z1, …] over the particles of the set.
-Everything is dimensionless (CONVENTIONS §1): a full element has stiffness
+Everything is dimensionless (hexbem.conventions §1): a full element has stiffness
 1/3 and damping 2ζ/3, so the damping matrix is C = 2ζ K for a uniform medium
 (and stays so with weak clusters, which scale K_e and C_e alike).
 
@@ -24,7 +24,7 @@ import scipy.sparse as sp
 
 from .geometry import triangle_edges, vertex_triangle_count
 
-#: Stiffness of a full element in units of M ω0² (K_e = 1/3, CONVENTIONS §1).
+#: Stiffness of a full element in units of M ω0² (K_e = 1/3, hexbem.conventions §1).
 ELEMENT_STIFFNESS = 1.0 / 3.0
 
 

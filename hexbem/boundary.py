@@ -1,10 +1,10 @@
 """The interface Γ and the far field's Laplace-domain stiffness χ(s) and compliance β(s) on it.
 
-See :func:`hexbem.geometry.interface` for the canonical order (CONVENTIONS §2):
+See :func:`hexbem.geometry.interface` for the canonical order (hexbem.conventions §2):
 every matrix here is (2(3N+1), 2(3N+1)) with dofs interleaved [x0, z0, x1, z1, …].
-Everything is dimensionless (CONVENTIONS §1); ζ is the damping ratio.
+Everything is dimensionless (hexbem.conventions §1); ζ is the damping ratio.
 
-Method (Eqs. 3–8 with the triangle rule of CONVENTIONS §3)
+Method (Eqs. 3–8 with the triangle rule of hexbem.conventions §3)
 ---------------------------------------------------------
 For unit loads P at the Γ particles of the *whole* half-plane, u = g_u P with
 g_u from :mod:`hexbem.greens`. The far-field reaction on Γ is the far-field
@@ -20,7 +20,7 @@ near field :func:`hexbem.lattice.build_lattice`. Then (Eq. 7 with g's indexed
 Schur complement of the far-field triangles onto Γ.
 
 All of it is computed for the undamped lattice at w = −s²/(1 + 2ζs)
-(correspondence principle, CONVENTIONS §4): g_R(s) = R0(w),
+(correspondence principle, hexbem.conventions §4): g_R(s) = R0(w),
 χ(s) = (1 + 2ζs) χ0(w), β(s) = β0(w)/(1 + 2ζs). The ``*0`` functions take w
 directly so that a kernel code can cache them per node and reuse them for any ζ.
 
@@ -95,7 +95,7 @@ def _check_N(N) -> int:
 def far_field_masses(N: int) -> np.ndarray:
     """Far-field masses M_F of the Γ particles, canonical order: 1/3 at (±2N, 0), 2/3 at the corners, 1/2 elsewhere.
 
-    s²β(s) → diag(M_F)⁻¹ (per dof) as s → ∞ (CONVENTIONS §4).
+    s²β(s) → diag(M_F)⁻¹ (per dof) as s → ∞ (hexbem.conventions §4).
 
     >>> far_field_masses(2).round(4).tolist()
     [0.3333, 0.5, 0.6667, 0.5, 0.6667, 0.5, 0.3333]

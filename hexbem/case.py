@@ -10,8 +10,14 @@ optional and has the default shown in :func:`reference`):
   "spring", see :mod:`hexbem.rheology`), impact ("projection" | "complementarity", rigid lock only), lock_distance d_min/d0, lock_stiffness_ratio K_l/K_e (spring only), bingham_damping_ratio C_f/C_e, hysteresis, and
   ``[[nonlinearity.weak_clusters]]`` tables with factor and either center = [x, z] (ℓ) and radius (ℓ)
   or elements = [[m1, n1, m2, n2], …].
-- ``[load]`` particle = [m, n], direction = [x, z] (z into the medium), shape, amplitude (N),
-  frequency Ω_F (dimensionless), periods.
+- ``[load]`` particle = [m, n], direction = [x, z] (z into the medium), shape ("sine" | "ricker" |
+  "harmonic" | "table", :mod:`hexbem.loads`) and that shape's keys: amplitude (N), frequency
+  (dimensionless angular: Ω_F, the Ricker's peak Ω_p = 2π f_p, or the harmonic's Ω), periods (sine),
+  delay (ricker, 1/ω0), ramp_periods (harmonic), file, units ("si" | "dimensionless") and interpolation
+  ("linear" | "cubic" | "pchip") (table). A key of another shape is an error.
+- ``[[loads]]`` instead of ``[load]``: several loads, each a table with the keys of ``[load]``; the
+  external force is their sum. ``case.load`` is the first; F̂ (``case.load_amplitude``, the scale of
+  the friction force F_cr = friction_ratio · F̂) is the largest amplitude.
 - ``[time]`` end and output_interval (dimensionless, units of 1/ω0).
 - ``[boundary]`` kind ("bem" | "fixed"), fixed_N, far_field ("half-plane" | "finite"), far_field_N,
   ilt ("talbot" | "dehoog"), kernel ("direct" | "recursive"), kernel_tolerance, kernel_dt, stabilization.
@@ -24,6 +30,7 @@ key suggested.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import tomllib
@@ -31,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from . import geometry as geo
+from . import loads as lds
 from .lattice import WeakCluster
 from .units import Medium
 
@@ -97,15 +105,33 @@ SCHEMA: dict[str, dict[str, Key]] = {
                           0, 1e-2),
         "weak_clusters": Key(list, [], "clusters of weak elements (array of tables)", kind="tables"),
     },
+    # The keys of [load] and of each [[loads]] table (hexbem.loads: SHAPE_KEYS says which shape has which).
     "load": {
         "particle": Key(int, [0, 0], "loaded particle (m, n)", "", kind="pair"),
         "direction": Key(NUMBER, [0.0, 1.0], "load direction (x, z), z into the medium; normalised", "",
                          kind="pair"),
-        "shape": Key(str, "sine", "pulse shape", "", choices=("sine",)),
-        "amplitude": Key(NUMBER, 0.1e6, "pulse amplitude F̂", "N", 0, exclusive_minimum=True),
-        "frequency": Key(NUMBER, 0.5, "pulse angular frequency Ω_F", "ω0", 0, exclusive_minimum=True),
-        "periods": Key(NUMBER, 1.0, "number of sine periods in the pulse", "", 0, 100,
+        "shape": Key(str, "sine", "time function F(t): single-sine pulse, Ricker wavelet, ramped harmonic, or a "
+                     "time series from a file (hexbem.loads)", "", choices=lds.SHAPES),
+        "amplitude": Key(NUMBER, 0.1e6, "amplitude A (sine, ricker, harmonic; a table's is its largest absolute "
+                         "force). With several loads F̂, the scale of friction_ratio, is the largest amplitude", "N",
+                         0, exclusive_minimum=True),
+        "frequency": Key(NUMBER, 0.5, "angular frequency: Ω_F (sine), the peak Ω_p = 2π f_p (ricker) or Ω "
+                         "(harmonic)", "ω0", 0, exclusive_minimum=True),
+        "periods": Key(NUMBER, 1.0, "number of sine periods in the pulse (sine)", "", 0, 100,
                        exclusive_minimum=True),
+        "delay": Key(NUMBER, None, "delay t0 of the Ricker peak (default 1.5/f_p = 3π/Ω_p, where F(0) = 1e-8 A; "
+                     "at least 1.3252/f_p, F(0) = 1e-6 A: the wavelet is used for t >= 0 only) (ricker)", "1/ω0",
+                     0, exclusive_minimum=True),
+        "ramp_periods": Key(NUMBER, 2.0, "periods 2π/Ω of the sin² ramp-up, after which the harmonic load "
+                            "continues at full amplitude to the end of the run (harmonic)", "", 0, 1e4),
+        "file": Key(str, None, "time series of the load, relative to the case directory: CSV with two columns "
+                    "time, force (one header line allowed) or netCDF with variables time and force; it starts "
+                    "at t >= 0 with F = 0, and F = 0 after its last time, so it ends at F = 0 unless it covers "
+                    "the run (table)", ""),
+        "units": Key(str, "si", "units of the file: s and N, or dimensionless (1/ω0, M ω0² ℓ) (table)", "",
+                     choices=("si", "dimensionless")),
+        "interpolation": Key(str, "linear", "interpolation between the samples: linear, cubic spline "
+                             "(not-a-knot) or PCHIP (table)", "", choices=lds.INTERPOLATIONS),
     },
     "time": {
         "end": Key(NUMBER, 100.0, "end of the simulation", "1/ω0", 0, 1e5, exclusive_minimum=True),
@@ -138,8 +164,12 @@ SCHEMA: dict[str, dict[str, Key]] = {
                                 "input work", "1", 0, 1.0, exclusive_minimum=True),
     },
     "output": {
-        "receivers": Key(int, [[0, 0], [8, 4]], "particles whose histories are highlighted", "", kind="pairs"),
-        "variables": Key(str, ["displacement", "velocity", "state", "energy"], "variables to write", "",
+        "receivers": Key(int, None, "particles whose histories are written as receiver_displacement and "
+                         "receiver_velocity, selectable by name, e.g. receiver = \"(8, 4)\" (default: the loaded "
+                         "particle and (8, 4), or the particle (N, N/2) nearest to it in a smaller near field)", "",
+                         kind="pairs"),
+        "variables": Key(str, ["displacement", "velocity", "state", "energy"], "fields of every near-field "
+                         "particle and element to write (the receivers, events and diagnostics are always written)", "",
                          choices=("displacement", "velocity", "state", "energy"), kind="list"),
     },
 }
@@ -179,12 +209,24 @@ class NonlinearitySpec:
 
 @dataclass(frozen=True)
 class LoadSpec:
+    """One load as the case file gives it (SI where the file is SI), and its dimensionless ``signal``.
+
+    ``amplitude`` is in N for every shape (a table's is its max|F|); the keys another shape has are at
+    their defaults. ``file`` is as written in the case (relative to the case directory).
+    """
+
     particle: tuple[int, int]
     direction: tuple[float, float]
     shape: str
     amplitude: float
     frequency: float
     periods: float
+    delay: float | None = None
+    ramp_periods: float = 2.0
+    file: str | None = None
+    units: str = "si"
+    interpolation: str = "linear"
+    signal: lds.Signal | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -233,16 +275,65 @@ class Case:
     boundary: BoundarySpec
     solver: SolverSpec
     output: OutputSpec
+    load_specs: tuple[LoadSpec, ...] = ()    # every load; ``load`` is the first
     raw: dict = field(repr=False, compare=False, default_factory=dict)
+    text: str | None = field(repr=False, compare=False, default=None)
 
     @property
     def name(self) -> str:
+        """The case's name: its directory's name."""
         return self.directory.resolve().name
+
+    @classmethod
+    def from_dict(cls, data: dict, directory=None, origin: str | None = None) -> "Case":
+        """Validate a dictionary of sections as a case: :func:`hexbem.case.from_dict`."""
+        return from_dict(data, directory, origin)
+
+    def replace(self, changes: dict | None = None, /, **sections) -> "Case":
+        """A new case with some keys changed, validated as strictly as a case file.
+
+        ``changes`` maps dotted keys to values (``{"load.amplitude": 2.0e6, "time.end": 50.0}``; an array
+        of tables is indexed, ``"loads.1.amplitude"``); keyword arguments replace whole sections
+        (``time={"end": 50.0}``). The directory stays the same; values are in the case file's units.
+
+        >>> import hexbem
+        >>> case = hexbem.load_case(hexbem.shipped_case_path("linear-N8"))
+        >>> case.replace({"load.amplitude": 2.0e6}).load.amplitude
+        2000000.0
+        >>> case.replace({"load.amplitud": 2.0e6})
+        Traceback (most recent call last):
+        hexbem.case.CaseError: linear-N8 (replaced): [load]: unknown key 'amplitud'; did you mean 'amplitude'?
+        """
+        from .tomltext import set_dotted
+
+        changes = dict(changes or {})
+        changes.update(sections)
+        origin = f"{self.name} (replaced)"
+        try:
+            data = set_dotted(self.raw, changes)
+        except KeyError as exc:
+            raise CaseError(f"{origin}: {exc.args[0]}") from None
+        return _checked(data, self.directory, origin)
+
+    def to_toml(self) -> str:
+        """The case as ``case.toml`` text: the file it was read from, or the TOML of its (changed) keys."""
+        from .tomltext import dump_toml
+
+        return self.text if self.text is not None else dump_toml(self.raw)
+
+    def write(self, directory) -> Path:
+        """Write the case as ``directory/case.toml`` (atomically) and return that path; the directory is
+        created. A load table's file is not copied."""
+        from .atomic import write_text
+
+        return write_text(Path(directory) / CASE_FILE, self.to_toml())
 
     @property
     def load_amplitude(self) -> float:
-        """F̂ in dimensionless force units."""
-        return self.medium.to_dimensionless(self.load.amplitude, "force")
+        """F̂ in dimensionless force units: the load's amplitude, or the largest of several loads' (the scale
+        of the friction force F_cr = friction_ratio · F̂)."""
+        return self.medium.to_dimensionless(max(spec.amplitude for spec in self.load_specs or (self.load,)),
+                                            "force")
 
     def build_lattice(self, N: int | None = None):
         """The near-field :class:`~hexbem.lattice.Lattice` of this case (or of dimension ``N``, same perturbation)."""
@@ -253,12 +344,27 @@ class Case:
                              match_N=lat.match_N or lat.N,
                              weak_clusters=self.nonlinearity.weak_clusters if self.nonlinearity.enabled else ())
 
-    def pulse(self):
-        """The load as a dimensionless :class:`~hexbem.loads.Pulse`."""
-        from .loads import Pulse
+    def loads(self) -> tuple[lds.Load, ...]:
+        """The loads as dimensionless :class:`~hexbem.loads.Load` objects (particle, direction, signal).
 
-        return Pulse(amplitude=self.load_amplitude, frequency=self.load.frequency,
-                     periods=self.load.periods, shape=self.load.shape)
+        >>> case = from_dict({"lattice": {"N": 4}, "loads": [{"amplitude": 1e6}, {"particle": [2, 0],
+        ...                   "shape": "ricker", "amplitude": 2e6}]})
+        >>> [(ld.particle, ld.signal.shape) for ld in case.loads()]
+        [((0, 0), 'sine'), ((2, 0), 'ricker')]
+        >>> round(case.load_amplitude / case.medium.to_dimensionless(2e6, "force"), 12)    # F̂: the largest
+        1.0
+        """
+        return tuple(lds.Load(particle=spec.particle, direction=spec.direction, signal=spec.signal)
+                     for spec in self.load_specs or (self.load,))
+
+    def pulse(self) -> lds.Signal:
+        """The signal of the case's only load, dimensionless (a :class:`~hexbem.loads.Pulse` for a sine);
+        a case with several loads raises :class:`CaseError` (use :meth:`loads`)."""
+        loads = self.loads()
+        if len(loads) != 1:
+            raise CaseError(f"{self.name}: the case has {len(loads)} loads ([[loads]]); case.pulse() is the "
+                            f"signal of a single load, use case.loads()")
+        return loads[0].signal
 
 
 # --- validation -----------------------------------------------------------------------------------
@@ -363,8 +469,8 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
     """Validate a parsed TOML document ``data`` into a :class:`Case` (raising :class:`CaseError`)."""
     origin = origin or str(Path(directory) / CASE_FILE)
     for name in data:
-        if name not in SCHEMA:
-            raise _unknown(origin, name, SCHEMA, "section")
+        if name not in SCHEMA and name != LOADS:
+            raise _unknown(origin, name, [*SCHEMA, LOADS], "section")
     v = {name: _section(origin, name, data.get(name, {}), schema) for name, schema in SCHEMA.items()}
 
     medium = Medium(**{k: float(x) for k, x in v["medium"].items()})
@@ -378,26 +484,12 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
     if nl["radius"] > lat.N:
         raise CaseError(f"{origin}: [nonlinearity] radius = {nl['radius']} must be <= N = {lat.N} (0 means N)")
     nonlinearity = NonlinearitySpec(**nl)
-    ld = v["load"]
-    m, n = ld["particle"]
-    try:
-        geo.check_particle(m, n, "particle")
-    except ValueError as exc:
-        raise CaseError(f"{origin}: [load] {exc}") from None
-    if not geo.in_near_field([m, n], lat.N) or (m, n) in set(geo.interface(lat.N)):
-        raise CaseError(f"{origin}: [load] particle = [{m}, {n}] is not a free particle of the N = {lat.N} "
-                        f"near field (0 <= n < {lat.N}, |m| < 2N - n, m + n even)")
-    dx, dz = map(float, ld["direction"])
-    norm = math.hypot(dx, dz)
-    if norm == 0:
-        raise CaseError(f"{origin}: [load] direction = [0, 0] has no direction; give e.g. [0.0, 1.0]")
-    load = LoadSpec(particle=(m, n), direction=(dx / norm, dz / norm), shape=ld["shape"],
-                    amplitude=float(ld["amplitude"]), frequency=float(ld["frequency"]),
-                    periods=float(ld["periods"]))
     time = TimeSpec(end=float(v["time"]["end"]), output_interval=float(v["time"]["output_interval"]))
     if time.output_interval > time.end:
         raise CaseError(f"{origin}: [time] output_interval = {time.output_interval:g} must not exceed "
                         f"end = {time.end:g}")
+    load_specs = _loads(origin, data, v["load"], lat.N, medium, Path(directory), time.end)
+    load = load_specs[0]
     bd = v["boundary"]
     boundary = BoundarySpec(kind=bd["kind"], fixed_N=bd["fixed_N"], far_field=bd["far_field"],
                             far_field_N=bd["far_field_N"], ilt=bd["ilt"], kernel=bd["kernel"],
@@ -413,6 +505,8 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
     solver = SolverSpec(rtol=float(sv["rtol"]), atol=float(sv["atol"]), max_events=sv["max_events"],
                         energy_tolerance=float(sv["energy_tolerance"]))
     out = v["output"]
+    if out["receivers"] is None:
+        out["receivers"] = default_receivers(lat.N, load.particle)
     for i, (m, n) in enumerate(out["receivers"]):
         try:
             geo.check_particle(m, n, "receiver")
@@ -423,11 +517,149 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
                             f"near field (0 <= n <= N, |m| <= 2N - n)")
     output = OutputSpec(receivers=out["receivers"], variables=out["variables"])
     return Case(directory=Path(directory), medium=medium, lattice=lat, nonlinearity=nonlinearity, load=load,
-                time=time, boundary=boundary, solver=solver, output=output, raw=data)
+                time=time, boundary=boundary, solver=solver, output=output, load_specs=load_specs, raw=data)
+
+
+#: The top-level array of tables that replaces ``[load]`` with several loads.
+LOADS = "loads"
+
+
+def _loads(origin: str, data: dict, single: dict, N: int, medium: Medium, directory: Path,
+           t_end: float) -> tuple[LoadSpec, ...]:
+    """The case's loads: ``[load]`` (``single``, its keys checked with the defaults filled in) or ``[[loads]]``."""
+    if LOADS not in data:
+        return (_load_spec(origin, "load", data.get("load", {}), single, N, medium, directory, t_end),)
+    if "load" in data:
+        raise CaseError(f"{origin}: [load] and [[loads]] are mutually exclusive; give one [load] or several "
+                        f"[[loads]] tables")
+    tables = data[LOADS]
+    if not isinstance(tables, list) or not tables or not all(isinstance(t, dict) for t in tables):
+        raise CaseError(f"{origin}: [[loads]] must be a non-empty array of tables ([[loads]] in TOML), "
+                        f"got {tables!r}")
+    specs = []
+    for i, table in enumerate(tables):
+        name = f"{LOADS}[{i}]"
+        specs.append(_load_spec(origin, name, table, _section(origin, name, table, SCHEMA["load"]), N, medium,
+                                directory, t_end))
+    return tuple(specs)
+
+
+def _load_spec(origin: str, name: str, given: dict, v: dict, N: int, medium: Medium, directory: Path,
+               t_end: float) -> LoadSpec:
+    """One load: ``given`` are the keys the file sets, ``v`` the same with the defaults filled in."""
+    where = f"{origin}: [{name}]"
+    shape = v["shape"]
+    own = ("particle", "direction", "shape", *lds.SHAPE_KEYS[shape])
+    foreign = [key for key in given if key not in own]
+    if foreign:
+        raise CaseError(f"{where} {foreign[0]} is not a key of shape = {shape!r}; its keys are "
+                        f"{', '.join(own)}")
+    m, n = v["particle"]
+    try:
+        geo.check_particle(m, n, "particle")
+    except ValueError as exc:
+        raise CaseError(f"{where} {exc}") from None
+    if not geo.in_near_field([m, n], N) or (m, n) in set(geo.interface(N)):
+        raise CaseError(f"{where} particle = [{m}, {n}] is not a free particle of the N = {N} "
+                        f"near field (0 <= n < {N}, |m| < 2N - n, m + n even)")
+    dx, dz = map(float, v["direction"])
+    norm = math.hypot(dx, dz)
+    if norm == 0:
+        raise CaseError(f"{where} direction = [0, 0] has no direction; give e.g. [0.0, 1.0]")
+    amplitude = medium.to_dimensionless(float(v["amplitude"]), "force")
+    frequency = float(v["frequency"])
+    if shape == "table" and v["file"] is None:
+        raise CaseError(f"{where} file: shape = 'table' needs file = \"...\" (CSV time,force or netCDF), relative "
+                        f"to the case directory")
+    # The signals' own messages name their key (Ricker: delay); a table's name its samples, so add the file.
+    prefix = f" file = {v['file']!r}:" if shape == "table" else ""
+    try:
+        if shape == "sine":
+            signal = lds.Sine(amplitude, frequency, float(v["periods"]))
+        elif shape == "ricker":
+            signal = lds.Ricker(amplitude, frequency, None if v["delay"] is None else float(v["delay"]))
+        elif shape == "harmonic":
+            signal = lds.Harmonic(amplitude, frequency, float(v["ramp_periods"]))
+        else:
+            signal = _table(v, medium, directory, t_end)
+    except ValueError as exc:
+        raise CaseError(f"{where}{prefix} {exc}") from None
+    return LoadSpec(particle=(m, n), direction=(dx / norm, dz / norm), shape=shape,
+                    amplitude=medium.to_si(signal.amplitude, "force") if shape == "table" else float(v["amplitude"]),
+                    frequency=frequency, periods=float(v["periods"]),
+                    delay=getattr(signal, "delay", None), ramp_periods=float(v["ramp_periods"]), file=v["file"],
+                    units=v["units"], interpolation=v["interpolation"], signal=signal)
+
+
+def _table(v: dict, medium: Medium, directory: Path, t_end: float) -> lds.Table:
+    """The ``table`` signal of a load's keys ``v``, read from its file and checked against the run [0, t_end]."""
+    path = directory / v["file"]
+    try:
+        t, f = lds.read_table(path)
+    except ValueError as exc:
+        raise ValueError(f"{exc} ({path})") from None
+    t, f = lds.check_samples(t, f, v["interpolation"])      # before scaling: messages in the file's units
+    if v["units"] == "si":
+        t, f = medium.to_dimensionless(t, "time"), medium.to_dimensionless(f, "force")
+    table = lds.Table(t, f, interpolation=v["interpolation"], source=str(v["file"]))
+    table.check_run(t_end)
+    return table
+
+
+def default_receivers(N: int, load_particle=(0, 0)) -> tuple[tuple[int, int], ...]:
+    """The receivers of a case that names none: the loaded particle and the paper's (8, 4) (Figs. 9–12), or,
+    in a near field too small to hold (8, 4), the particle (N, N/2) (m + n even) at the same bearing.
+
+    >>> default_receivers(12)
+    ((0, 0), (8, 4))
+    >>> default_receivers(3)
+    ((0, 0), (3, 1))
+    """
+    far = (8, 4)
+    if not geo.in_near_field([far], N)[0]:
+        n = N // 2
+        far = (N - (N + n) % 2, n)
+    load = tuple(int(x) for x in load_particle)
+    return (load,) if far == load else (load, far)
+
+
+def _checked(data: dict, directory: Path, origin: str, text: str | None = None) -> Case:
+    case = parse_case(data, directory, origin)
+    # Errors that need the built lattice (weak clusters at Γ, perturbations that invert a triangle).
+    try:
+        case.build_lattice()
+    except (ValueError, KeyError) as exc:
+        raise CaseError(f"{origin}: [lattice]/[nonlinearity] {exc}") from None
+    return dataclasses.replace(case, text=text)
+
+
+def from_dict(data: dict, directory=None, origin: str | None = None) -> Case:
+    """Validate a case given as a dictionary of sections (as :func:`tomllib.load` gives), exactly as a case file.
+
+    ``directory`` (default: the working directory) is where its results go and where a load table's
+    file is looked for; ``origin`` names the case in error messages (default ``"<dict>"``).
+
+    >>> case = from_dict({"lattice": {"N": 4}, "load": {"amplitude": 1.0e6}})
+    >>> case.lattice.N, case.load.amplitude, case.output.receivers
+    (4, 1000000.0, ((0, 0), (4, 2)))
+    >>> from_dict({"lattice": {"seeds": 4}})
+    Traceback (most recent call last):
+    hexbem.case.CaseError: <dict>: [lattice]: unknown key 'seeds'; did you mean 'seed'?
+    """
+    if not isinstance(data, dict):
+        raise CaseError(f"{origin or '<dict>'}: a case is a dict of sections, got {type(data).__name__}")
+    directory = Path.cwd() if directory is None else Path(directory)
+    return _checked(data, directory, origin or "<dict>")
 
 
 def load_case(path) -> Case:
-    """Read and validate a case: ``path`` is a case directory or its ``case.toml``."""
+    """Read and validate a case: ``path`` is a case directory or its ``case.toml``.
+
+    >>> import hexbem
+    >>> case = load_case(hexbem.shipped_case_path("linear-N8"))
+    >>> case.name, case.lattice.N, case.boundary.kind
+    ('linear-N8', 8, 'bem')
+    """
     path = Path(path)
     file = path / CASE_FILE if path.is_dir() else path
     if not file.exists():
@@ -438,13 +670,7 @@ def load_case(path) -> Case:
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise CaseError(f"{file}: not valid TOML: {exc}") from None
-    case = parse_case(data, file.parent, str(file))
-    # Errors that need the built lattice (weak clusters at Γ, perturbations that invert a triangle).
-    try:
-        case.build_lattice()
-    except (ValueError, KeyError) as exc:
-        raise CaseError(f"{file}: [lattice]/[nonlinearity] {exc}") from None
-    return case
+    return _checked(data, file.parent, str(file), text=file.read_text())
 
 
 def reference() -> str:
@@ -456,6 +682,9 @@ def reference() -> str:
                 continue
             allowed = f" One of {', '.join(map(repr, spec.choices))}." if spec.choices else ""
             default = "—" if spec.default is None else repr(spec.default).replace("'", '"').replace("|", "\\|")
-            lines.append(f"| `{section}.{key}` | `{default}` | {spec.units} | {spec.doc}.{allowed} |")
+            doc = spec.doc.replace("|", "\\|")   # a bar inside a cell would end it
+            lines.append(f"| `{section}.{key}` | `{default}` | {spec.units} | {doc}.{allowed} |")
+    lines.append(f"| `{LOADS}` | `—` |  | several loads instead of [load]: an array of tables [[{LOADS}]], each with "
+                 f"the keys load.*; the external force is their sum. |")
     return "\n".join(lines)
 

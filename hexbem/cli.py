@@ -9,8 +9,11 @@ with ``--quiet``; they do not change the exit status.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import sys
+import threading
 from collections import Counter
 from pathlib import Path
 
@@ -23,9 +26,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from . import __version__  # noqa: E402
 from .case import CaseError, load_case  # noqa: E402
 from .geometry import CELL_CONFIGURATIONS  # noqa: E402
+from .progress import FarFieldProgress, RunProgress, choose_mode  # noqa: E402
 
 
 def _info(args) -> int:
+    from .loads import describe_loads
+
     case = load_case(args.case)
     lat = case.build_lattice()
     med = case.medium
@@ -42,7 +48,7 @@ def _info(args) -> int:
         f"{' (touching Γ)' if nl.enabled else ''}, {weak} weak (factor "
         f"{', '.join(f'{c.factor:g}' for c in nl.weak_clusters) or '-'})",
         *([f"lock            {_lock_summary(nl)}"] if nl.enabled else []),
-        "Γ by cell      " + ", ".join(f"{code} {CELL_CONFIGURATIONS[code]}: {counts.get(code, 0)}"
+        "Γ by cell       " + ", ".join(f"{code} {CELL_CONFIGURATIONS[code]}: {counts.get(code, 0)}"
                                       for code in CELL_CONFIGURATIONS),
         f"perturbation    σ = {lat.sigma:.4g} ℓ, seed {lat.seed}, inside N = {lat.match_N}"
         if lat.sigma > 0 else "perturbation    none (regular lattice)",
@@ -53,16 +59,15 @@ def _info(args) -> int:
         f"scales          length {med.scale('length'):.4g} m, time {med.scale('time'):.4g} s, "
         f"force {med.scale('force'):.4g} N, energy {med.scale('energy'):.4g} J",
         f"wave speeds     c_P = {med.wave_speeds()['P']:.4g} m/s, c_S = {med.wave_speeds()['S']:.4g} m/s",
-        f"load            {case.load.shape} pulse at {case.load.particle}, direction {case.load.direction}, "
-        f"F̂ = {case.load.amplitude:g} N = {case.load_amplitude:.4g} (dimensionless), "
-        f"Ω_F = {case.load.frequency:g}, duration {case.pulse().duration:.4g} = "
-        f"{med.to_si(case.pulse().duration, 'time') * 1e3:.4g} ms",
+        *describe_loads(case),
         f"time            t_end = {case.time.end:g} = {t_s * 1e3:.4g} ms, output every "
         f"{case.time.output_interval:g} ({int(round(case.time.end / case.time.output_interval))} samples)",
         f"boundary        {case.boundary.kind}"
         + (f" (inverse Laplace: {case.boundary.ilt}, kernel {case.boundary.kernel}, "
            f"tolerance {case.boundary.kernel_tolerance:g})" if case.boundary.kind == "bem"
            else f" (Γ of an N = {case.boundary.fixed_N} lattice held fixed)"),
+        f"output          receivers {', '.join(f'({m}, {n})' for m, n in case.output.receivers)}; fields "
+        f"{', '.join(case.output.variables) or 'none'}",
     ]
     if nl.enabled:
         lines.append(f"nonlinearity    F_cr = {nl.friction_ratio:g} F̂, d_min = {nl.lock_distance:g} d0, "
@@ -88,6 +93,27 @@ def _plot_lattice(args) -> int:
     return 0
 
 
+def _copy(args) -> int:
+    from .atomic import write_text
+    from .shipped import shipped_case_path
+
+    try:
+        source = shipped_case_path(args.name) / "case.toml"
+    except KeyError as exc:
+        raise CaseError(exc.args[0]) from None
+    dest = Path(args.dest)
+    if (dest / "case.toml").exists():
+        raise CaseError(f"{dest / 'case.toml'} exists; hexbem copy does not overwrite a case")
+    if dest.exists() and not dest.is_dir():
+        raise CaseError(f"{dest} is a file; give a new or empty directory")
+    load_case(source.parent)        # the copy must be a valid case wherever it lands
+    write_text(dest / "case.toml", f"# Copied from the shipped case {args.name} (hexbem {__version__}).\n"
+               + source.read_text())
+    if not args.quiet:
+        print(f"wrote {dest / 'case.toml'} (a copy of the shipped case {args.name})")
+    return 0
+
+
 def _lock_summary(nl) -> str:
     """One line on the lock rule of a case's nonlinearity section."""
     if nl.lock == "rigid":
@@ -95,34 +121,6 @@ def _lock_summary(nl) -> str:
                 f"contact force turns tensile; hysteresis {nl.hysteresis:g}")
     return (f"spring K_l = {nl.lock_stiffness_ratio:g} K_e at d_min = {nl.lock_distance:g} d0, anchored where each "
             f"lock begins, released at ė ≥ 0; hysteresis {nl.hysteresis:g}")
-
-
-class _FarFieldProgress:
-    """Progress of a far field's one-off computation: ``(done, total[, unit])`` from :mod:`hexbem.kernel`
-    (s-nodes) or :mod:`hexbem.modal` (Lanczos blocks, then eigen-solves); one bar per unit, in turn."""
-
-    def __init__(self, case, quiet: bool):
-        self.modal = case.boundary.kernel == "recursive" and case.boundary.far_field == "half-plane"
-        self.desc = f"{'modal fit' if self.modal else 'kernel'} N = {case.lattice.N}"
-        self.quiet = quiet
-        self.bar = None
-        self.unit = None
-
-    def __call__(self, done, total, unit=None):
-        from tqdm import tqdm
-
-        unit = unit or ("Lanczos block" if self.modal else "s-node")
-        # A disabled bar (--quiet) keeps no attributes of its own, so the unit is remembered here.
-        if self.bar is None or self.unit != unit:
-            self.close()
-            self.bar = tqdm(total=total, unit=unit, disable=self.quiet, desc=self.desc)
-            self.unit = unit
-        self.bar.total = total   # refinement of a window adds nodes, growth of a fit adds blocks
-        self.bar.update(done - self.bar.n)
-
-    def close(self):
-        if self.bar is not None:
-            self.bar.close()
 
 
 def _kernel(args) -> int:
@@ -134,7 +132,7 @@ def _kernel(args) -> int:
                         f"(kind = {case.boundary.kind!r}, far_field = {case.boundary.far_field!r}); "
                         "hexbem kernel computes the half-plane compliance kernel or modal fit")
     modal = case.boundary.kernel == "recursive"
-    progress = _FarFieldProgress(case, args.quiet)
+    progress = FarFieldProgress(case, choose_mode(args.quiet))
     start = time.perf_counter()
     try:
         if modal:
@@ -168,9 +166,7 @@ def _kernel(args) -> int:
 
 
 def _run(args) -> int:
-    from tqdm import tqdm
-
-    from .results import write_dataset
+    from .results import check_writable, write_dataset
     from .simulation import UnsupportedCase, simulate
 
     case = load_case(args.case)
@@ -178,45 +174,63 @@ def _run(args) -> int:
         raise CaseError(f"--t-end must be > 0, got {args.t_end:g}")
     t_end = case.time.end if args.t_end is None else args.t_end
     out = Path(args.out) if args.out else case.directory / "results" / f"{case.name}.nc"
-    bars = []
-
-    def progress(t, n_events):
-        if not bars:   # created on first progress, so that a refused case prints no empty bar
-            bars.append(tqdm(total=t_end, unit="t", disable=args.quiet, desc=case.name,
-                             bar_format="{l_bar}{bar}| t = {n:.1f}/{total:g} [{elapsed}<{remaining}{postfix}]"))
-        bars[0].update(t - bars[0].n)
-        bars[0].set_postfix_str(f"{n_events} events", refresh=False)
-
-    kernel_progress = _FarFieldProgress(case, args.quiet)
-
-    try:
-        ds, hist = simulate(case, t_end=t_end, progress=progress, kernel_progress=kernel_progress)
-    except UnsupportedCase as exc:
-        print(f"hexbem: error: {exc}", file=sys.stderr)
-        return 2
-    except ValueError as exc:   # the kernel's accuracy refusal, with its reason
-        print(f"hexbem: error: {exc}", file=sys.stderr)
-        return 1
-    finally:
-        kernel_progress.close()
-        for bar in bars:
-            bar.close()
-    write_dataset(ds, out)
+    try:   # before the run, so that a bad path loses nothing
+        check_writable(out, "--out", suffixes=(".nc",))
+    except ValueError as exc:
+        raise CaseError(str(exc)) from None
+    mode = choose_mode(args.quiet)
+    run_progress, kernel_progress = RunProgress(case.name, t_end, mode), FarFieldProgress(case, mode)
+    with _second_interrupt_deferred():
+        try:
+            ds, hist = simulate(case, t_end=t_end, progress=run_progress, kernel_progress=kernel_progress)
+        except UnsupportedCase as exc:
+            print(f"hexbem: error: {exc}", file=sys.stderr)
+            return 2
+        except ValueError as exc:   # the kernel's accuracy refusal, with its reason
+            print(f"hexbem: error: {exc}", file=sys.stderr)
+            return 1
+        finally:
+            kernel_progress.close()
+            run_progress.close()
+        write_dataset(ds, out)
     # A warning says the run may not mean what it seems, so it is printed even with --quiet; the run itself
     # succeeded (exit status 0 unless it stopped early).
     for key in ("energy_warning", "interpenetration_warning"):
         if key in ds.attrs:
             print(f"hexbem: warning: {ds.attrs[key]}", file=sys.stderr)
     if not hist.complete:
-        print(f"hexbem: run stopped: {hist.message}; wrote the {len(hist.time)} output times computed so far "
-              f"to {out} (marked incomplete)", file=sys.stderr)
-        return 1
+        print(f"hexbem: run stopped: {hist.message}; wrote the {ds.sizes['time']} output times computed so far "
+              f"(t = 0..{float(ds.time[-1]):g}) to {out} (marked incomplete)", file=sys.stderr)
+        return 130 if "interrupted" in hist.message else 1
     if not args.quiet:
         st = hist.stats
         print(f"wrote {out}: t = 0..{t_end:g}, {st['events']} events, energy-balance residual "
               f"{ds.attrs['energy_balance_residual']:.2e}, min area ratio {ds.attrs['min_area_ratio']:.3g}, "
               f"min length ratio {ds.attrs.get('min_length_ratio', float('nan')):.3g}, {st['wall_time_s']:.1f} s wall")
     return 0
+
+
+@contextlib.contextmanager
+def _second_interrupt_deferred():
+    """The first Ctrl-C stops the integration (the solver keeps what it computed); later ones, while that
+    partial result is assembled and written, only say so: a second quick Ctrl-C must not lose the run."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    pressed = []
+
+    def handler(signum, frame):
+        if pressed:
+            print("hexbem: saving the results computed so far; please wait", file=sys.stderr)
+            return
+        pressed.append(signum)
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -228,6 +242,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("info", help="print the lattice summary of a case")
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")
     p.set_defaults(func=_info)
+    p = sub.add_parser("copy", help="copy a shipped case into a new directory, to start a case of your own")
+    p.add_argument("name", help="shipped case: " + ", ".join(_shipped_names()))
+    p.add_argument("dest", help="new case directory")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.set_defaults(func=_copy)
     p = sub.add_parser("plot-lattice", help="write a PNG of the lattice with Γ, weak clusters and the load")
     p.add_argument("case", help="case directory (holding case.toml) or a case.toml file")
     p.add_argument("--out", help="PNG path (default: CASE/lattice.png)")
@@ -244,10 +263,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, help="end time, dimensionless (default: the case's time.end)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary (warnings are still printed)")
     p.set_defaults(func=_run)
+    from .animation import add_animate_parser
     from .report import add_validate_parser
+    from .resultplots import add_plot_parser
 
+    add_plot_parser(sub)
+    add_animate_parser(sub)
     add_validate_parser(sub)
     return parser
+
+
+def _shipped_names() -> list[str]:
+    from .shipped import shipped_cases
+
+    try:
+        return shipped_cases()
+    except FileNotFoundError:
+        return []
 
 
 def dispatch(parser, argv, errors=(CaseError,)) -> int:
@@ -265,10 +297,17 @@ def dispatch(parser, argv, errors=(CaseError,)) -> int:
 
 def main(argv=None) -> int:
     try:
-        return dispatch(build_parser(), argv)
+        status = dispatch(build_parser(), argv)
+        sys.stdout.flush()   # a closed pipe is found here, not at interpreter exit
+        return status
     except KeyboardInterrupt:
         print("hexbem: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        # The reader of our output went away (`hexbem info CASE | head -1`): stop quietly, as Unix tools do.
+        # Python would report the failed flush of stdout at exit, so stdout is pointed at /dev/null first.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 141
 
 
 if __name__ == "__main__":

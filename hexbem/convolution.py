@@ -2,7 +2,7 @@
 
 On Γ the far field relates the interface force g(t) (the force the far field exerts on the near
 field's Γ particles, g = M_Γ ü_Γ + f_int,Γ) to the interface displacement by u_Γ = −β * g
-(Eq. 45). Differentiated twice, with β(0) = 0 and β̇(0) = M_F⁻¹ (CONVENTIONS §4),
+(Eq. 45). Differentiated twice, with β(0) = 0 and β̇(0) = M_F⁻¹ (hexbem.conventions §4),
 
     ü_Γ = −M_F⁻¹ g(t) − H(t),   H(t) = ∫₀ᵗ β̈(t − τ) g(τ) dτ,            (Eq. 46)
 

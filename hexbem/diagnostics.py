@@ -1,7 +1,7 @@
 """What a run did physically: deformation of the lattice's triangles and bonds, and the energy balance in time.
 
 Pure, vectorised functions on arrays or on a results Dataset (schema of :mod:`hexbem.results`). All
-quantities are dimensionless: lengths in ℓ, times in 1/ω0, energies in M ω0² ℓ² (CONVENTIONS §1); the
+quantities are dimensionless: lengths in ℓ, times in 1/ω0, energies in M ω0² ℓ² (hexbem.conventions §1); the
 ratios are pure numbers (units "1").
 
 - :func:`area_ratio` and :func:`length_ratio`: signed-area ratio of every triangle and length ratio d/d0 of

@@ -61,7 +61,7 @@ def far_field_patch(N: int, L: int):
 def finite_far_field_modes(N: int, L: int):
     """Modes of the regular far field between Γ_N and a fixed Γ_L: poles λ_q (K_F φ = λ M_F φ) and the
     Γ rows of the mass-normalised modes, shape (n, Q) with n = 2(3N+1), so that
-    β(s) = Σ_q φ_q,Γ φ_q,Γᵀ / (s² + 2ζλ_q s + λ_q) (correspondence principle, CONVENTIONS §4)."""
+    β(s) = Σ_q φ_q,Γ φ_q,Γᵀ / (s² + 2ζλ_q s + λ_q) (correspondence principle, hexbem.conventions §4)."""
     K, m, n = far_field_patch(N, L)
     lam, phi = sla.eigh(K.toarray(), np.diag(m))
     return lam, phi[:n]

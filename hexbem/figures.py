@@ -3,7 +3,7 @@
 Every function is pure: arrays (or results Datasets) in, a :class:`Plot` out — a
 :class:`matplotlib.figure.Figure` and a caption that says what agreement to look for. Nothing is
 written; :func:`hexbem.plots.save_figure` writes a figure atomically. Axes are dimensionless
-(CONVENTIONS §1) with the SI value on a secondary axis when a :class:`~hexbem.units.Medium` is
+(hexbem.conventions §1) with the SI value on a secondary axis when a :class:`~hexbem.units.Medium` is
 given: time in ms, displacement in mm, frequency in rad/s, Laplace-domain displacement in m·s,
 Laplace-domain force in N·s, energy in kJ.
 
@@ -179,7 +179,7 @@ def fig7_laplace(omega, pulse, u_half, u_bkv, receiver=(0, 0), medium=None, N=No
                f"the half-plane's Green's displacement (solid) and the BKV near field closed by the boundary "
                f"equation (44) (dashed). Look for: the dashed curves lie on the solid ones, and (c) the relative "
                f"difference stays at rounding level (≤ 1e-10) over the whole band — the near field plus the far "
-               f"field is exactly the half-plane (CONVENTIONS §3). Here: max difference {worst:.1e}, target "
+               f"field is exactly the half-plane (hexbem.conventions §3). Here: max difference {worst:.1e}, target "
                f"{_met(worst, 1e-10)}.")
     return Plot(fig, caption)
 

@@ -1,9 +1,9 @@
 """Geometry of the hexagonal lattice: particles, triangles, bonds and the interface Γ.
 
 Everything here is dimensionless: lengths are in units of the interparticle
-distance ℓ (CONVENTIONS §1).
+distance ℓ (hexbem.conventions §1).
 
-Indexing (CONVENTIONS §2). A particle is a pair (m, n) of integers with
+Indexing (hexbem.conventions §2). A particle is a pair (m, n) of integers with
 m + n even and n ≥ 0; its regular position is x = m/2, z = n·√3/2, with z
 pointing into the medium and n = 0 the free surface. The six neighbours of
 (m, n) are (m ± 2, n) and (m ± 1, n ± 1).
@@ -14,7 +14,7 @@ The near field of dimension N is the half-hexagon with corners (−2N, 0),
 interface Γ (3N + 1 particles), walked in the *canonical order*: down the left
 slope, along the bottom, up the right slope.
 
-The medium is a set of triangles of three mutual neighbours (CONVENTIONS §3).
+The medium is a set of triangles of three mutual neighbours (hexbem.conventions §3).
 A triangle is "inside" a particle set when all three of its vertices are in
 it; because the half-hexagon is convex, these are exactly the triangles of the
 near field.
@@ -84,7 +84,7 @@ def in_near_field(mn, N: int) -> np.ndarray:
 def near_field_particles(N: int) -> np.ndarray:
     """Particles (m, n) of the near field of dimension N, row by row (n, then m), shape (P, 2).
 
-    P = (N + 1)(2N + 1) − N(N + 1)/2 (CONVENTIONS §2).
+    P = (N + 1)(2N + 1) − N(N + 1)/2 (hexbem.conventions §2).
 
     >>> near_field_particles(1).tolist()
     [[-2, 0], [0, 0], [2, 0], [-1, 1], [1, 1]]
@@ -96,7 +96,7 @@ def near_field_particles(N: int) -> np.ndarray:
 
 
 def interface(N: int) -> list[tuple[int, int]]:
-    """The interface Γ of the near field of dimension N in canonical order (CONVENTIONS §2).
+    """The interface Γ of the near field of dimension N in canonical order (hexbem.conventions §2).
 
     The walk starts at the left surface particle (−2N, 0), goes down the left
     slope (−2N + k, k), along the bottom (−N + 2k, N) and up the right slope
@@ -167,7 +167,7 @@ def bonds_from_triangles(triangles: np.ndarray, n_particles: int) -> tuple[np.nd
     Returns ``(bonds, multiplicity, edge_bond)``: ``bonds`` (E, 2) with
     i < j sorted lexicographically, ``multiplicity`` (E,) = 1 or 2 triangles,
     and ``edge_bond`` (T, 3) the bond index of each local edge. By the triangle
-    rule a bond carries multiplicity/2 of a full element (CONVENTIONS §3).
+    rule a bond carries multiplicity/2 of a full element (hexbem.conventions §3).
     """
     edges = np.sort(triangle_edges(triangles).reshape(-1, 2), axis=1)
     key = edges[:, 0] * n_particles + edges[:, 1]

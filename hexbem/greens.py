@@ -1,10 +1,10 @@
 """Laplace-domain Green's displacements of the viscoelastic half-plane of particles (Section 3).
 
-Everything is dimensionless (CONVENTIONS §1); ζ is the damping ratio.
+Everything is dimensionless (hexbem.conventions §1); ζ is the damping ratio.
 
 Method
 ------
-*Correspondence principle* (CONVENTIONS §4). With w = −s²/(1 + 2ζs) the
+*Correspondence principle* (hexbem.conventions §4). With w = −s²/(1 + 2ζs) the
 damped lattice's dynamic stiffness is (1 + 2ζs)(K0 − w M), K0 the undamped
 stiffness (full bond 1/3). So g_u(s) = G0(w)/(1 + 2ζs) and all work is done
 for the undamped lattice at "frequency squared" w.
@@ -13,7 +13,7 @@ for the undamped lattice at "frequency squared" w.
 a1 = (1, 0), a2 = (1/2, √3/2). The half-plane p ∈ ℤ, n ≥ 0 is translation
 invariant in p; a Fourier series u_{p,n} = (1/2π)∫ û_n(θ) e^{iθp} dθ turns
 each θ ∈ [0, 2π) into a block-tridiagonal chain in n with 2×2 blocks. The
-blocks are assembled by the triangle rule (CONVENTIONS §3) from the two
+blocks are assembled by the triangle rule (hexbem.conventions §3) from the two
 triangle kinds of a layer between rows n and n + 1, so the free surface
 (mass 1/2, half bonds, Eq. 31 with both R_x and R_z = 0) comes out by itself.
 θ relates to the paper's wavenumber by θ = −κ_x, and a chain mode
@@ -88,7 +88,7 @@ def check_tol(tol) -> float:
 
 
 def frequency_squared(s, zeta=0.2) -> np.ndarray:
-    """w = −s²/(1 + 2ζs), the undamped lattice's frequency squared that corresponds to s (CONVENTIONS §4).
+    """w = −s²/(1 + 2ζs), the undamped lattice's frequency squared that corresponds to s (hexbem.conventions §4).
 
     >>> complex(frequency_squared(1j, zeta=0.0)).real
     1.0

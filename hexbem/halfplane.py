@@ -6,7 +6,7 @@ u(t) at chosen particles for a load F(t)·d at one particle is the inverse Lapla
 
 (:func:`hexbem.laplace.halfplane_response`: the Green's displacements of :mod:`hexbem.greens`
 times the load transform, e.g. :meth:`hexbem.loads.Pulse.laplace`). Everything is dimensionless
-(CONVENTIONS §1). This is the reference curve of the paper's Fig. 9 and of the solver's linear
+(hexbem.conventions §1). This is the reference curve of the paper's Fig. 9 and of the solver's linear
 validation: the BKV lattice with the boundary method must reproduce it.
 
 A sine pulse A sin(Ωt) on [0, T] is inverted as two smooth parts,

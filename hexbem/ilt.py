@@ -13,7 +13,7 @@ Conventions
   an array of shape ``s.shape + trailing``; ``trailing`` may be ``()`` or a
   matrix shape such as ``(74, 74)``.
 * ``t`` is a 1-D array of positive times, in whatever unit ``s`` is the
-  reciprocal of (in hexbem: the dimensionless time of CONVENTIONS §1).
+  reciprocal of (in hexbem: the dimensionless time of hexbem.conventions §1).
 * Results are :class:`InverseResult` objects. ``values`` has shape
   ``(len(t),) + trailing``; ``error`` has the **same shape as values**: an
   estimate of the absolute error of each entry. With ``real=True`` (the

@@ -5,14 +5,14 @@ t_j = j·dt, j = 0..J (J = ceil(t_end/dt)),
 
     β(t) = L⁻¹[β(s)],   β̇(t) = L⁻¹[s β(s)],   β̈(t) = L⁻¹[s² β(s) − M_F⁻¹],
 
-each an (n, n) matrix, n = 2(3N+1), in the canonical Γ order (CONVENTIONS §2). Everything is
-dimensionless (CONVENTIONS §1). :func:`compute_kernel` computes them, :func:`save_kernel` /
-:func:`load_kernel` store them as netCDF, and :func:`kernel_for_case` computes or reuses the file
-of a case.
+each an (n, n) matrix, n = 2(3N+1), in the canonical Γ order (hexbem.conventions §2). Everything is
+dimensionless (hexbem.conventions §1). :func:`compute_kernel` computes them, :func:`save_kernel` /
+:func:`load_kernel` store them as netCDF, and :func:`kernel_for_case` computes them or reuses them
+from the far-field store (:mod:`hexbem.cache`), which every case shares.
 
 Method
 ------
-*Samples.* By the correspondence principle (CONVENTIONS §4) β(s) = β0(w)/(1+2ζs) with
+*Samples.* By the correspondence principle (hexbem.conventions §4) β(s) = β0(w)/(1+2ζs) with
 w = −s²/(1+2ζs), so the three transforms are
 
     β(s) = β0(w)/(1+2ζs),   sβ(s) = s β0(w)/(1+2ζs),   s²β(s) − M_F⁻¹ = −w β0(w) − M_F⁻¹,
@@ -93,15 +93,18 @@ Storage and reuse
 :func:`save_kernel` writes netCDF (xarray, atomic, float64, no _FillValue): variables ``beta``,
 ``beta_dot``, ``beta_ddot`` on (time, row, col), their per-time error estimates ``*_error`` on
 (time), the Γ dofs' particle (m, n) and component on ``row``/``col``, and attributes N, zeta, dt,
-t_end, tol, method, ``method_params`` (JSON), the error estimates, ``hexbem_version`` and
-``kernel_hash``. Size: 3·(J+1)·n²·8 bytes, 526 MB for N = 12 to t = 200 at dt = 0.05.
+t_end, tol, method, ``method_params`` (JSON), the error estimates, ``hexbem_version``,
+``kernel_hash`` and the checksum ``sha256`` (:func:`hexbem.cache.checksum`, verified on load).
+Size: 3·(J+1)·n²·8 bytes, 526 MB for N = 12 to t = 200 at dt = 0.05.
 
 ``kernel_hash`` (:func:`kernel_hash`) is the SHA-256 of everything that determines the kernel's
 values on its grid: N, ζ, dt, tol, method, options and :data:`KERNEL_CODE_VERSION` — but not its
-length. The file's ``t_end`` attribute says how far it reaches, and a kernel that reaches at least
-as far as a request, with the same hash, serves it by slicing (the first ceil(t_end/dt)+1 times).
-A kernel computed to a longer t_end has other windows beyond the common range, so its values
-differ from a shorter computation by no more than the two error estimates; both meet ``tol``.
+length. It is the key of the far-field store (:mod:`hexbem.cache`, shared by every case); the
+file's ``t_end`` attribute says how far it reaches, and a kernel that reaches at least as far as a
+request, with the same hash, serves it by slicing (the first ceil(t_end/dt)+1 times) if its error
+estimates over the slice meet ``tol``. A kernel computed to a longer t_end has other windows beyond
+the common range, so its values differ from a shorter computation by no more than the two error
+estimates; both meet ``tol``. A longer request computes a new kernel, which replaces the shorter one.
 
 Example
 -------
@@ -133,7 +136,7 @@ from .farfield import far_field_patch
 
 __all__ = [
     "KERNEL_CODE_VERSION", "KernelResult", "compute_kernel", "save_kernel", "load_kernel",
-    "kernel_for_case", "kernel_path", "kernel_hash", "window_edges", "MomentSeries",
+    "kernel_for_case", "kernel_store_path", "kernel_hash", "window_edges", "MomentSeries",
 ]
 
 #: Bumped whenever the numerics of the kernel change (part of :func:`kernel_hash`).
@@ -251,7 +254,7 @@ class MomentSeries:
 
 
 def inverse_far_mass(N: int) -> np.ndarray:
-    """M_F⁻¹ per Γ dof (1/far-field mass, interleaved x, z): β̇(0) = diag of it (CONVENTIONS §4)."""
+    """M_F⁻¹ per Γ dof (1/far-field mass, interleaved x, z): β̇(0) = diag of it (hexbem.conventions §4)."""
     return np.repeat(1.0 / bd.far_field_masses(N), 2)
 
 
@@ -424,7 +427,7 @@ def _check_inputs(N, zeta, t_end, dt, tol, method):
     if method == "talbot":
         raise ValueError(
             "method 'talbot' cannot deliver the half-plane kernels: beta(s) is singular on an arc "
-            "through s = 0 that touches the imaginary axis (CONVENTIONS §4), so any Talbot contour "
+            "through s = 0 that touches the imaginary axis (hexbem.conventions §4), so any Talbot contour "
             "must be shifted right by sigma and then amplifies its errors by exp(sigma t), which "
             "only works for small t; use method 'dehoog' (set [boundary] ilt = \"dehoog\")")
     if method != "dehoog":
@@ -589,7 +592,8 @@ def _json(obj) -> str:
 
 
 def save_kernel(result: KernelResult, path) -> Path:
-    """Write ``result`` to netCDF at ``path`` (atomically, float64, no _FillValue); returns the path.
+    """Write ``result`` to netCDF at ``path`` (atomically, float64, no _FillValue, with a checksum:
+    :func:`hexbem.cache.write_checked`); returns the path.
 
     Variables ``beta``, ``beta_dot``, ``beta_ddot`` (time, row, col) and ``beta_error``,
     ``beta_dot_error``, ``beta_ddot_error`` (time): the estimated abs error per time, max over
@@ -597,9 +601,15 @@ def save_kernel(result: KernelResult, path) -> Path:
     with x, z interleaved), and on ``row`` the dof's particle ``dof_m``, ``dof_n`` and
     ``dof_component`` (0 = x, 1 = z); ``col`` has the same order.
     """
+    from . import cache
+
+    return cache.write_checked(_kernel_dataset(result), path)
+
+
+def _kernel_dataset(result: KernelResult):
     import xarray as xr
 
-    from .results import REFERENCE, write_dataset
+    from .results import REFERENCE
 
     k = result.kernel
     N, n = result.N, k.n
@@ -650,30 +660,19 @@ def save_kernel(result: KernelResult, path) -> Path:
         "time_beta": float(p.get("time_beta", float("nan"))),
         "time_combine": float(p.get("time_combine", float("nan"))),
     })
-    return write_dataset(ds, path)
-
-
-def _peek(path):
-    """The attributes of a kernel file, or None if it is missing or unreadable."""
-    import xarray as xr
-
-    path = Path(path)
-    if not path.is_file():
-        return None
-    try:
-        with xr.open_dataset(path, engine="netcdf4") as ds:
-            attrs = dict(ds.attrs)
-            attrs["_times"] = int(ds.sizes.get("time", 0))
-        return attrs
-    except (OSError, ValueError, RuntimeError):
-        return None
+    return ds
 
 
 def load_kernel(path) -> KernelResult:
-    """Read a kernel file written by :func:`save_kernel` (fully into memory)."""
-    from .results import read_dataset
+    """Read a kernel file written by :func:`save_kernel` (fully into memory); raises
+    :class:`hexbem.cache.DamagedEntry` (a ValueError) if its checksum does not match (files written
+    before checksums are read unverified)."""
+    from . import cache
 
-    ds = read_dataset(path)
+    return _result_from_dataset(cache.read_checked(path, require=False), path)
+
+
+def _result_from_dataset(ds, path) -> KernelResult:
     missing = [v for v in KERNELS if v not in ds]
     if missing or "kernel_hash" not in ds.attrs:
         raise ValueError(f"{path}: not a hexbem kernel file (missing {missing or 'kernel_hash'})")
@@ -702,11 +701,6 @@ def load_kernel(path) -> KernelResult:
 # Cases
 # ---------------------------------------------------------------------------------------------
 
-def kernel_path(case) -> Path:
-    """Where a case keeps its kernel: ``case.directory / "kernels" / f"kernel-N{N}.nc"``."""
-    return Path(case.directory) / "kernels" / f"kernel-N{case.lattice.N}.nc"
-
-
 def _refuse_if_inaccurate(result: KernelResult, tol: float, where: str):
     worst = max(KERNELS, key=lambda name: result.errors[name])
     err = result.errors[worst]
@@ -718,20 +712,47 @@ def _refuse_if_inaccurate(result: KernelResult, tol: float, where: str):
             f"[boundary] kernel_tolerance")
 
 
+def _case_request(case, t_end):
+    """(N, ζ, dt, tol, method, t_end, key) of a case's kernel request (checked)."""
+    N = case.lattice.N
+    zeta = float(case.medium.damping_ratio)
+    dt = float(case.boundary.kernel_dt)
+    tol = float(case.boundary.kernel_tolerance)
+    method = str(case.boundary.ilt)
+    t_req = float(case.time.end if t_end is None else t_end)
+    _check_inputs(N, zeta, t_req, dt, tol, method)
+    return N, zeta, dt, tol, method, t_req, kernel_hash(N, zeta, dt, tol, method)
+
+
+def kernel_store_path(case, t_end: float | None = None, store=None) -> Path | None:
+    """The store file that :func:`kernel_for_case` would try first for ``case`` (up to ``t_end``, default
+    ``case.time.end``), or None if no stored kernel reaches that far (the next call computes).
+
+    By name only (:func:`hexbem.cache.serving_entry`); the file is verified when it is used.
+    """
+    from . import cache
+
+    N, *_, t_req, key = _case_request(case, t_end)
+    return cache.serving_entry("kernel", N, key, t_req, store)
+
+
 def kernel_for_case(case, progress: Callable[[int, int], None] | None = None,
-                    t_end: float | None = None) -> KernelResult:
-    """The kernels for ``case``: reuse its kernel file if valid, else compute and store them.
+                    t_end: float | None = None, store=None) -> KernelResult:
+    """The kernels for ``case``, from the far-field store or computed and stored.
 
     Parameters: N = ``case.lattice.N``, ζ = ``case.medium.damping_ratio``, dt =
     ``case.boundary.kernel_dt``, tol = ``case.boundary.kernel_tolerance``, method =
-    ``case.boundary.ilt``, up to ``t_end`` (default ``case.time.end``).
+    ``case.boundary.ilt``, up to ``t_end`` (default ``case.time.end``); ``store`` is the store root
+    (:mod:`hexbem.cache`; default ``$HEXBEM_CACHE_DIR`` or the user cache directory), shared by
+    every case.
 
-    The file :func:`kernel_path` is reused when its ``kernel_hash`` equals the one these parameters
-    give and it reaches at least ceil(t_end/dt) grid steps; a longer file is sliced. Otherwise the
-    kernels are computed (``progress(done, total)`` per batch of nodes) and the file is (re)written
-    — only if they meet the tolerance.
+    The shortest stored kernel with the same :func:`kernel_hash` that reaches ``t_end`` and meets the
+    tolerance there is reused, sliced to ceil(t_end/dt) + 1 times. Otherwise the kernels are computed
+    (``progress(done, total)`` per batch of nodes) and stored — only if they meet the tolerance — and
+    the shorter kernels of the same hash are deleted. A stored kernel found damaged is removed with a
+    warning and replaced.
 
-    ``params["origin"]`` of the result is "reused" or "computed" and ``params["path"]`` the file.
+    ``params["origin"]`` of the result is "reused" or "computed" and ``params["path"]`` the store file.
 
     Raises
     ------
@@ -740,28 +761,33 @@ def kernel_for_case(case, progress: Callable[[int, int], None] | None = None,
         of the three kernels exceeds ``kernel_tolerance`` (nothing is written then), or when the
         method cannot deliver the kernels (``ilt = "talbot"``).
     """
-    N = case.lattice.N
-    zeta = float(case.medium.damping_ratio)
-    dt = float(case.boundary.kernel_dt)
-    tol = float(case.boundary.kernel_tolerance)
-    method = str(case.boundary.ilt)
-    t_req = float(case.time.end if t_end is None else t_end)
-    _check_inputs(N, zeta, t_req, dt, tol, method)
-    path = kernel_path(case)
-    want = kernel_hash(N, zeta, dt, tol, method)
+    from . import cache
+
+    N, zeta, dt, tol, method, t_req, key = _case_request(case, t_end)
     need = _grid_points(t_req, dt) + 1
-    info = _peek(path)
-    if info is not None and info.get("kernel_hash") == want and info["_times"] >= need:
-        result = load_kernel(path)
-        if len(result.kernel.beta) > need:
-            result = result.sliced(t_req)
-        origin = "reused"
-    else:
+    where = f"t_end = {t_req:g}"
+
+    def load(path):
+        result = _result_from_dataset(cache.read_checked(path), path)
+        cache.check_key(path, result.kernel_hash, key)
+        return result
+
+    def accept(result):
+        if len(result.kernel.beta) < need:
+            return False
+        part = result.sliced(t_req) if len(result.kernel.beta) > need else result
+        return max(part.errors.values()) <= tol
+
+    def compute():
         result = compute_kernel(N, zeta, t_req, dt, tol, method, progress=progress)
-        _refuse_if_inaccurate(result, tol, f"t_end = {t_req:g}")
-        save_kernel(result, path)
-        origin = "computed"
-    _refuse_if_inaccurate(result, tol, f"t_end = {t_req:g}")
+        _refuse_if_inaccurate(result, tol, where)
+        return result
+
+    result, path, origin = cache.fetch("kernel", N, key, t_req, load=load, compute=compute, save=save_kernel,
+                                       accept=accept, store=store)
+    if len(result.kernel.beta) > need:
+        result = result.sliced(t_req)
+    _refuse_if_inaccurate(result, tol, where)
     params = dict(result.params)
     params.update(origin=origin, path=str(path))
     return KernelResult(kernel=result.kernel, error=result.error, errors=result.errors,

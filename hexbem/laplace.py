@@ -1,6 +1,6 @@
 """Laplace-domain response of the linear BKV system (Section 4.3, Eq. 44) and of the plain half-plane.
 
-Everything is dimensionless (CONVENTIONS §1); ζ is the damping ratio.
+Everything is dimensionless (hexbem.conventions §1); ζ is the damping ratio.
 
 With no slip and no lock the near field is the linear Kelvin–Voigt lattice
 (M s² + C s + K) ũ = F̃, assembled by the triangle rule
@@ -13,7 +13,7 @@ i.e. ũ_Γ = −β(s) F with F = (Z_N ũ − F̃)_Γ the force the near field ex
 the far field (Eq. 8). Multiplying by χ = β⁻¹ gives the equivalent form
 (Z_N + χ(s) on the Γ block) ũ = F̃: the far field's dynamic stiffness simply
 adds to the near field's, which is the triangle rule's statement that near
-field plus far field is the half-plane (CONVENTIONS §3). The two forms have the
+field plus far field is the half-plane (hexbem.conventions §3). The two forms have the
 same solution wherever β is invertible; ``closure="eq44"`` (default, the
 paper's) or ``"chi"`` selects one. On the regular lattice both reproduce the
 half-plane Green's response :func:`halfplane_response` to rounding error

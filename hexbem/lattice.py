@@ -1,10 +1,10 @@
 """The near-field lattice as plain data: particles, Γ, triangles, bonds, perturbation and weak clusters.
 
 All lengths are in units of ℓ, masses in units of the interior particle mass M
-(CONVENTIONS §1). A :class:`Lattice` is built once per case by
+(hexbem.conventions §1). A :class:`Lattice` is built once per case by
 :func:`build_lattice` and is then read-only.
 
-Masses and bond fractions follow the triangle rule (CONVENTIONS §3): a
+Masses and bond fractions follow the triangle rule (hexbem.conventions §3): a
 triangle gives 1/6 of M to each vertex and half an element to each edge. On Γ
 this gives near-field masses 1/6 at (±2N, 0), 1/3 at (±N, N) and 1/2
 elsewhere, and half elements along Γ (Section 4.2).

@@ -2,7 +2,7 @@ r"""A passive modal representation of the half-plane compliance β(s) on Γ (rec
 
 What it computes
 ----------------
-By the correspondence principle (CONVENTIONS §4) β(s) = β0(w)/(1 + 2ζs), w = −s²/(1 + 2ζs), and
+By the correspondence principle (hexbem.conventions §4) β(s) = β0(w)/(1 + 2ζs), w = −s²/(1 + 2ζs), and
 β0 is the Γ-block of the resolvent of the far field's symmetric positive operator A = M^{-1/2} K M^{-1/2}
 (far-field triangles, undamped; K, M from :func:`hexbem.farfield.far_field_patch`):
 
@@ -33,7 +33,7 @@ Why this quadrature (instead of a density on the real axis and a graded rule)
   exactly (up to rounding): the Γ-localised eigenvalues above the band, the log behaviour at λ → 0
   and the van Hove points need no special treatment.
 * *Exact invariants.* The sum rule Σ_q W_q = D E_1ᵀ Y Yᵀ E_1 D = M_F⁻¹ holds to rounding (Y is
-  orthogonal), so s²β(s) → M_F⁻¹ and β̇(0) = M_F⁻¹ (CONVENTIONS §4); the moments Σ W_q λ_q^j = m_j
+  orthogonal), so s²β(s) → M_F⁻¹ and β̇(0) = M_F⁻¹ (hexbem.conventions §4); the moments Σ W_q λ_q^j = m_j
   hold for j ≤ 2k − 1 (so β̈(0⁺) = −2ζ m_1 is exact); θ_i lies inside the spectrum's hull, so
   0 < λ_q ≤ 2.05 (passive, stable).
 * *Accuracy in time.* T_k is a chain of k blocks; its response from block 1 equals the half-plane's
@@ -87,7 +87,15 @@ The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9
 the direct kernel was not computed: more than 20 min on the shared machine). A fit
 for t_window = 100 used to t = 200 is off by 9e-4: the window is a hard limit, not a soft one.
 
-Units: everything is dimensionless (CONVENTIONS §1). Paper: Eqs. (7)–(8) define β, Eqs. (44)–(46) the
+Storage and reuse
+-----------------
+:func:`modal_fit_for_case` keeps fits in the far-field store (:mod:`hexbem.cache`), shared by every case
+directory and process, keyed by :func:`modal_hash` (N, ζ, tol, check grid, code version — not the
+window). The fit for a window T serves every request T' ≤ T (:meth:`ModalFit.serves`: the quadrature
+is accurate on its whole window; measured in tests/test_cache.py), so ``hexbem run --t-end 50`` then
+``--t-end 30`` fits once, and a longer request fits anew and replaces the shorter fit.
+
+Units: everything is dimensionless (hexbem.conventions §1). Paper: Eqs. (7)–(8) define β, Eqs. (44)–(46) the
 boundary equation that :class:`~hexbem.convolution.ModalConvolution` evaluates with (1).
 
 >>> fit = modal_fit(1, 0.2, t_window=10.0)
@@ -103,7 +111,7 @@ import hashlib
 import json
 import math
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Mapping
 
@@ -119,7 +127,7 @@ from .farfield import far_field_patch
 __all__ = [
     "MODAL_CODE_VERSION", "BLOCK_DELTA", "check_points", "ModalFit", "LanczosCoefficients", "modal_fit",
     "lanczos_coefficients", "gauss_quadrature", "parity_bases", "blocks_for_window", "modal_series",
-    "modal_compliance", "modal_kernels", "modal_hash", "save_modal_fit", "load_modal_fit", "modal_path",
+    "modal_compliance", "modal_kernels", "modal_hash", "save_modal_fit", "load_modal_fit", "modal_store_path",
     "modal_fit_for_case", "inverse_far_mass",
 ]
 
@@ -359,7 +367,7 @@ def _parity_quadrature(c: LanczosCoefficients, k: int):
 def gauss_quadrature(coefficients, k: int):
     """Poles (P,) and rank-one residue vectors (n, P) of the k-block Gauss quadrature, P = k·n.
 
-    β0(w) ≈ Σ_q v_q v_qᵀ / (λ_q − w), in the canonical Γ order (CONVENTIONS §2), sorted by pole.
+    β0(w) ≈ Σ_q v_q v_qᵀ / (λ_q − w), in the canonical Γ order (hexbem.conventions §2), sorted by pole.
 
     >>> lam, V = gauss_quadrature(lanczos_coefficients(1, 3), 3)
     >>> lam.shape, V.shape, bool(lam.min() > 0)
@@ -419,10 +427,15 @@ def _parity_ddot(t, c: LanczosCoefficients, theta, U, zeta):
 
 
 def _estimate_t(coefficients, quads, quads_coarse, zeta, t):
-    """max_t |β̈_k − β̈_{k−Δ}| / max_t |β̈_k| over the grid t (parity-wise evaluation)."""
+    """max_t |β̈_k − β̈_{k−Δ}| / max_t |β̈_k| over the grid t (parity-wise evaluation).
+
+    Returns that number, the per-time difference relative to the same max (len(t),) and the per-time
+    max |β̈_k(t)| over the entries (len(t),), which give the estimate of any shorter window
+    (:meth:`ModalFit.error_t_within`).
+    """
     n = coefficients[0].scale.size
     diff = np.zeros(t.size)
-    peak = 0.0
+    peak_t = np.zeros(t.size)
     for a in range(0, t.size, 256):
         sl = slice(a, a + 256)
         fine = np.zeros((len(t[sl]), n, n))
@@ -431,8 +444,9 @@ def _estimate_t(coefficients, quads, quads_coarse, zeta, t):
             fine += _parity_ddot(t[sl], c, th, U, zeta)
             coarse += _parity_ddot(t[sl], c, th2, U2, zeta)
         diff[sl] = np.abs(fine - coarse).max(axis=(1, 2))
-        peak = max(peak, float(np.abs(fine).max()))
-    return float(diff.max() / peak), diff / peak
+        peak_t[sl] = np.abs(fine).max(axis=(1, 2))
+    peak = float(peak_t.max())
+    return float(diff.max() / peak), diff / peak, peak_t
 
 
 def _assemble(coefficients, quads):
@@ -499,6 +513,31 @@ class ModalFit:
     def reached(self) -> bool:
         return bool(self.error_t <= self.tol)
 
+    def error_t_within(self, t_window: float) -> float:
+        """The estimate ``error_t`` restricted to (0, t_window]: max |Δβ̈| / max|β̈| over the check times ≤ t_window.
+
+        A fit is accurate on its whole window, so on any shorter one; only the normalisation changes (max|β̈|
+        over the shorter window; it is reached at t ≈ 0.7, so the two agree for t_window ≥ 1). From the
+        per-time histories in ``info`` (``error_t_history``, ``beta_ddot_peak_history``, grid
+        ``dt_check``·1, 2, …); inf beyond the fit's window, ``error_t`` for its own window when the
+        histories are missing (a fit built by hand).
+        """
+        t_window = float(t_window)
+        if t_window > self.t_window * (1 + 1e-12):
+            return math.inf
+        diff = self.info.get("error_t_history")
+        peak = self.info.get("beta_ddot_peak_history")
+        if diff is None or peak is None:
+            return float(self.error_t) if t_window >= self.t_window else math.nan
+        diff, peak = np.asarray(diff, dtype=float), np.asarray(peak, dtype=float)
+        # the check grid of modal_fit: t_j = j dt_check, j = 1..ceil(t_window/dt_check)
+        j = min(len(diff), max(1, int(math.ceil(t_window / float(self.info["dt_check"]) - 1e-9))))
+        return float(diff[:j].max() * peak.max() / peak[:j].max())
+
+    def serves(self, t_window: float) -> bool:
+        """Whether this fit meets its tolerance on (0, t_window] (:meth:`error_t_within` ≤ ``tol``)."""
+        return bool(self.error_t_within(t_window) <= self.tol)
+
     def compliance(self, s) -> np.ndarray:
         """β(s) of the fit, shape s.shape + (n, n)."""
         return modal_compliance(s, self.poles, self.vectors, self.zeta)
@@ -548,7 +587,7 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     ``progress(done, total, "eigen-solve")`` per eigen-decomposition of one parity's block Jacobi
     matrix (two per quadrature, at k and k − Δ blocks: most of the fit's time for large N and windows).
 
-    Returns a :class:`ModalFit` (dimensionless; Eqs. 7–8 and 44–46; CONVENTIONS §4).
+    Returns a :class:`ModalFit` (dimensionless; Eqs. 7–8 and 44–46; hexbem.conventions §4).
     """
     t0 = _time.perf_counter()
     N, zeta, t_window, tol = _check(N, zeta, t_window, tol)
@@ -581,7 +620,7 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     while True:
         fine, coarse = quads(k), quads(k - BLOCK_DELTA)
         a = _time.perf_counter()
-        err_t, err_hist = _estimate_t(coeffs, fine, coarse, zeta, t)
+        err_t, err_hist, peak_hist = _estimate_t(coeffs, fine, coarse, zeta, t)
         timing["estimate"] += _time.perf_counter() - a
         history.append((k, err_t))
         if err_t <= tol or k + BLOCK_DELTA > budget:
@@ -600,13 +639,14 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     sum_rule = float(np.abs(V @ V.T - np.diag(minv)).max() / minv.max())
     wall = _time.perf_counter() - t0
     info = {
-        "hash": modal_hash(N, zeta, t_window, tol, dt_check),
+        "hash": modal_hash(N, zeta, tol, dt_check=dt_check),
         "code_version": MODAL_CODE_VERSION,
         "method": "block Gauss quadrature (block Lanczos from Gamma on the far-field patch, both parities)",
         "block_delta": BLOCK_DELTA,
         "dt_check": dt_check,
         "growth_history": history,
         "error_t_history": err_hist,
+        "beta_ddot_peak_history": peak_hist,
         "error_s_points": err_s_pts,
         "s_check": s_check,
         "sum_rule_residual": sum_rule,
@@ -624,19 +664,22 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
 
 
 # ---------------------------------------------------------------------------------------------
-# Storage beside the kernels of a case
+# Storage: files and the far-field store (hexbem.cache)
 # ---------------------------------------------------------------------------------------------
 
-def modal_hash(N: int, zeta: float, t_window: float, tol: float, dt_check: float = 0.1) -> str:
-    """SHA-256 (hex) of what determines a fit: N, ζ, t_window, tol, dt_check and :data:`MODAL_CODE_VERSION`.
+def modal_hash(N: int, zeta: float, tol: float, *, dt_check: float = 0.1) -> str:
+    """SHA-256 (hex) of what defines a fit except its window: N, ζ, tol, dt_check and :data:`MODAL_CODE_VERSION`.
 
-    >>> modal_hash(8, 0.2, 100.0, 1e-8) == modal_hash(8, 0.2, 100, 1e-8)
+    The key of the far-field store (:mod:`hexbem.cache`): a fit for a window serves every shorter one of the
+    same key (:meth:`ModalFit.serves`), so the window is recorded in the file, not hashed.
+
+    >>> modal_hash(8, 0.2, 1e-8) == modal_hash(8, 0.2, 1.0e-8, dt_check=0.1)
     True
-    >>> modal_hash(8, 0.2, 100.0, 1e-8) == modal_hash(8, 0.2, 200.0, 1e-8)
+    >>> modal_hash(8, 0.2, 1e-8) == modal_hash(8, 0.25, 1e-8)
     False
     """
-    doc = {"code": MODAL_CODE_VERSION, "N": int(N), "zeta": repr(float(zeta)), "t_window": repr(float(t_window)),
-           "tol": repr(float(tol)), "dt_check": repr(float(dt_check))}
+    doc = {"code": MODAL_CODE_VERSION, "N": int(N), "zeta": repr(float(zeta)), "tol": repr(float(tol)),
+           "dt_check": repr(float(dt_check))}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
@@ -654,22 +697,36 @@ def _jsonable(obj):
     return obj
 
 
-def save_modal_fit(fit: ModalFit, path) -> Path:
-    """Write a fit to netCDF (atomic, float64): ``poles`` (pole), ``vectors`` (row, pole), attributes."""
+#: info entries stored as variables on ``check_time`` (per check time) rather than in the JSON attribute.
+_HISTORIES = {"error_t_history": "estimated |beta_ddot_k - beta_ddot_(k-4)| per check time, max over entries, "
+                                 "relative to max |beta_ddot_k| over the window",
+              "beta_ddot_peak_history": "max |beta_ddot_k| over the entries per check time"}
+#: info entries that are not kept in a file (the origin and path of a loaded fit are where it was found).
+_NOT_STORED = ("hash", "origin", "path", "t_requested", "error_t_requested", *_HISTORIES)
+
+
+def _modal_dataset(fit: ModalFit):
     import xarray as xr
 
-    from .results import REFERENCE, write_dataset
+    from .results import REFERENCE
 
     n = fit.vectors.shape[0]
     parts = np.asarray(geo.interface(fit.N), dtype=np.int32)
-    ds = xr.Dataset(
-        {"poles": xr.Variable(("pole",), fit.poles, {"units": "1", "long_name": "pole lambda_q (frequency squared, undamped)"}),
-         "vectors": xr.Variable(("row", "pole"), fit.vectors,
-                                {"units": "1", "long_name": "rank-one residue vector v_q on Gamma (canonical order)"})},
-        coords={"row": ("row", np.arange(n, dtype=np.int32)),
-                "dof_m": ("row", np.repeat(parts[:, 0], 2)), "dof_n": ("row", np.repeat(parts[:, 1], 2)),
-                "dof_component": ("row", np.tile(np.array([0, 1], dtype=np.int8), n // 2))})
-    info = {k: v for k, v in fit.info.items() if k not in ("hash", "error_t_history")}
+    data = {"poles": xr.Variable(("pole",), fit.poles, {"units": "1", "long_name": "pole lambda_q (frequency squared, undamped)"}),
+            "vectors": xr.Variable(("row", "pole"), fit.vectors,
+                                   {"units": "1", "long_name": "rank-one residue vector v_q on Gamma (canonical order)"})}
+    coords = {"row": ("row", np.arange(n, dtype=np.int32)),
+              "dof_m": ("row", np.repeat(parts[:, 0], 2)), "dof_n": ("row", np.repeat(parts[:, 1], 2)),
+              "dof_component": ("row", np.tile(np.array([0, 1], dtype=np.int8), n // 2))}
+    if all(fit.info.get(name) is not None for name in _HISTORIES):
+        hist = {name: np.asarray(fit.info[name], dtype=np.float64) for name in _HISTORIES}
+        dt_check = float(fit.info["dt_check"])
+        coords["check_time"] = ("check_time", dt_check * np.arange(1, len(hist["error_t_history"]) + 1),
+                                {"units": "1", "long_name": "check times of the error estimate"})
+        for name, long_name in _HISTORIES.items():
+            data[name] = xr.Variable(("check_time",), hist[name], {"units": "1", "long_name": long_name})
+    ds = xr.Dataset(data, coords=coords)
+    info = {k: v for k, v in fit.info.items() if k not in _NOT_STORED}
     ds.attrs.update({
         "title": f"hexbem modal far-field compliance on Gamma, N = {fit.N}",
         "references": REFERENCE, "hexbem_version": __version__, "N": np.int32(fit.N), "zeta": fit.zeta,
@@ -677,17 +734,16 @@ def save_modal_fit(fit: ModalFit, path) -> Path:
         "blocks": np.int32(fit.blocks), "modal_hash": str(fit.info["hash"]),
         "info": json.dumps(_jsonable(info)),
     })
-    return write_dataset(ds, path)
+    return ds
 
 
-def load_modal_fit(path) -> ModalFit:
-    """Read a fit written by :func:`save_modal_fit`."""
-    from .results import read_dataset
-
-    ds = read_dataset(path)
+def _fit_from_dataset(ds, path) -> ModalFit:
     if "poles" not in ds or "modal_hash" not in ds.attrs:
         raise ValueError(f"{path}: not a hexbem modal fit file")
     info = json.loads(ds.attrs.get("info", "{}"))
+    for name in _HISTORIES:
+        if name in ds:
+            info[name] = np.asarray(ds[name].values, dtype=float)
     info.update(hash=str(ds.attrs["modal_hash"]), path=str(path))
     return ModalFit(N=int(ds.attrs["N"]), zeta=float(ds.attrs["zeta"]), t_window=float(ds.attrs["t_window"]),
                     tol=float(ds.attrs["tol"]), poles=np.asarray(ds.poles.values, dtype=float),
@@ -696,42 +752,83 @@ def load_modal_fit(path) -> ModalFit:
                     blocks=int(ds.attrs["blocks"]), info=info)
 
 
-def modal_path(case) -> Path:
-    """Where a case keeps its modal fit: ``case.directory / "kernels" / f"modal-N{N}.nc"``."""
-    return Path(case.directory) / "kernels" / f"modal-N{case.lattice.N}.nc"
+def save_modal_fit(fit: ModalFit, path) -> Path:
+    """Write a fit to netCDF (atomic, float64, with a checksum: :func:`hexbem.cache.write_checked`).
 
-
-def modal_fit_for_case(case, t_end: float | None = None, progress=None) -> ModalFit:
-    """The modal fit of a ``bem`` case with the half-plane far field: reuse its file, else fit and store.
-
-    N = ``case.lattice.N``, ζ = ``case.medium.damping_ratio``, window = ``t_end`` (default
-    ``case.time.end``), tol = ``case.boundary.kernel_tolerance``. The file :func:`modal_path` is reused
-    when its ``modal_hash`` matches; a fit is written only if its estimate meets the tolerance.
-
-    Raises ``ValueError`` ("requested accuracy not reached …") when it does not.
+    Variables ``poles`` (pole), ``vectors`` (row, pole) and, on ``check_time``, the per-time error
+    estimate ``error_t_history`` and ``beta_ddot_peak_history`` (what :meth:`ModalFit.error_t_within`
+    needs); attributes N, zeta, t_window, tol, error_t, error_s, blocks, ``modal_hash`` and ``info`` (JSON).
     """
+    from . import cache
+
+    return cache.write_checked(_modal_dataset(fit), path)
+
+
+def load_modal_fit(path) -> ModalFit:
+    """Read a fit written by :func:`save_modal_fit`; raises :class:`hexbem.cache.DamagedEntry` (a ValueError)
+    if its checksum does not match (files written before checksums are read unverified)."""
+    from . import cache
+
+    return _fit_from_dataset(cache.read_checked(path, require=False), path)
+
+
+def _case_request(case, t_end):
+    """(N, ζ, window, tol, key) of a case's modal fit."""
     N = case.lattice.N
     zeta = float(case.medium.damping_ratio)
     t_win = float(case.time.end if t_end is None else t_end)
     tol = float(case.boundary.kernel_tolerance)
-    path = modal_path(case)
-    want = modal_hash(N, zeta, t_win, tol)
-    fit = None
-    if path.is_file():
-        try:
-            old = load_modal_fit(path)
-            if old.info.get("hash") == want:
-                fit = old
-                fit.info["origin"] = "reused"
-        except (OSError, ValueError, RuntimeError, KeyError):
-            fit = None
-    if fit is None:
+    return N, zeta, t_win, tol, modal_hash(N, zeta, tol)
+
+
+def modal_store_path(case, t_end: float | None = None, store=None) -> Path | None:
+    """The store file that :func:`modal_fit_for_case` would try first for ``case`` (window ``t_end``, default
+    ``case.time.end``), or None if no stored fit is long enough (the next call fits).
+
+    By name only (:func:`hexbem.cache.serving_entry`); the file is verified when it is used.
+    """
+    from . import cache
+
+    N, _, t_win, _, key = _case_request(case, t_end)
+    return cache.serving_entry("modal", N, key, t_win, store)
+
+
+def modal_fit_for_case(case, t_end: float | None = None, progress=None, store=None) -> ModalFit:
+    """The modal fit of a ``bem`` case with the half-plane far field, from the far-field store or fitted and stored.
+
+    N = ``case.lattice.N``, ζ = ``case.medium.damping_ratio``, window = ``t_end`` (default
+    ``case.time.end``), tol = ``case.boundary.kernel_tolerance``. The store (:mod:`hexbem.cache`; root
+    ``store``, default ``$HEXBEM_CACHE_DIR`` or the user cache directory) is shared by every case: the
+    shortest stored fit of the same :func:`modal_hash` whose window is ≥ the requested one and that
+    :meth:`~ModalFit.serves` it is reused; otherwise a fit for exactly this window is computed
+    (``progress`` as in :func:`modal_fit`) and stored — only if its estimate meets the tolerance — and
+    the shorter fits of the key are deleted. A fit found damaged is removed with a warning and replaced.
+
+    The returned fit keeps its own window (``t_window`` ≥ the request); ``info`` adds ``origin``
+    ("reused" or "computed"), ``path`` (the store file), ``t_requested`` and ``error_t_requested``
+    (:meth:`~ModalFit.error_t_within` the request).
+
+    Raises ``ValueError`` ("requested accuracy not reached …") when the fit does not meet the tolerance.
+    """
+    from . import cache
+
+    N, zeta, t_win, tol, key = _case_request(case, t_end)
+
+    def load(path):
+        fit = _fit_from_dataset(cache.read_checked(path), path)
+        cache.check_key(path, fit.info["hash"], key)
+        return fit
+
+    def compute():
         fit = modal_fit(N, zeta, t_win, tol, progress=progress)
         if not fit.reached:
             raise ValueError(f"requested accuracy not reached: modal fit estimate {fit.error_t:.2e} > tolerance "
                              f"{tol:.2e} (N = {N}, t_window = {t_win:g}, {fit.blocks} blocks); raise "
                              "[boundary] kernel_tolerance")
-        save_modal_fit(fit, path)
-        fit.info["origin"] = "computed"
-        fit.info["path"] = str(path)
-    return fit
+        return fit
+
+    fit, path, origin = cache.fetch("modal", N, key, t_win, load=load, compute=compute, save=save_modal_fit,
+                                    accept=lambda f: f.serves(t_win), store=store)
+    info = dict(fit.info)
+    info.update(origin=origin, path=str(path), t_requested=t_win, error_t_requested=fit.error_t_within(t_win))
+    return replace(fit, info=info)

@@ -27,7 +27,7 @@ e = n0·(u_j − u_i).
 
 The Jacobian ∂F/∂y + c_j ∂F/∂ẏ is analytic and sparse with a pattern that does not depend on
 the element states; :meth:`LatticeDAE.jacobian_values` fills its CSC data.
-All quantities are dimensionless (CONVENTIONS §1).
+All quantities are dimensionless (hexbem.conventions §1).
 """
 
 from __future__ import annotations
@@ -71,7 +71,12 @@ class LatticeDAE:
     nonlinear : (E,) bool, BKV elements (friction and lock); the rest are Kelvin–Voigt.
     params : :class:`hexbem.rheology.ElementParams` of the nonlinear elements (length B).
     geometric : (E,) bool, elements with nonlinear geometry.
-    load_particle, load_direction, pulse : the external force f_ext(t) = pulse(t) · direction.
+    load_particle, load_direction, pulse : one load, the force pulse(t) · direction on particle index
+        ``load_particle`` (``pulse`` a :class:`hexbem.loads.Signal`); shorthand for ``loads`` with one entry.
+    loads : several loads, ``(particle index, direction (2,), signal)`` triples; f_ext(t) is their sum
+        and the input power Σ_k F_k(t) d_k · v_k. Give either this or the three above. With exactly one
+        load, ``load_particle``, ``load_direction`` and ``pulse`` are that load either way; with several
+        they are None.
     hysteresis : the event functions' offset h (:mod:`hexbem.rheology`).
     impact_law : the rigid lock's impact, one of :data:`IMPACT_LAWS` (:meth:`impact`).
     boundary : None (Γ fixed or absent), or a far field on Γ with attributes ``gamma`` (particle
@@ -91,17 +96,28 @@ class LatticeDAE:
     nonlinear: np.ndarray
     params: rh.ElementParams
     geometric: np.ndarray
-    load_particle: int
-    load_direction: np.ndarray
-    pulse: object
+    load_particle: int | None = None
+    load_direction: np.ndarray | None = None
+    pulse: object = None
     hysteresis: float = rh.DEFAULT_HYSTERESIS
     impact_law: str = "projection"
     boundary: object = None
+    loads: tuple = ()
     _cache: dict = field(default_factory=dict, repr=False)   # sparsity pattern, last kinematics
 
     def __post_init__(self):
         if self.impact_law not in IMPACT_LAWS:
             raise ValueError(f"impact_law must be one of {IMPACT_LAWS}, got {self.impact_law!r}")
+        single = (self.load_particle, self.load_direction, self.pulse)
+        if self.pulse is not None and self.loads:
+            raise ValueError("give one load (load_particle, load_direction, pulse) or loads, not both")
+        loads = ((single,) if self.pulse is not None else tuple(self.loads))
+        loads = tuple((int(i), np.asarray(d, dtype=float).reshape(2), sig) for i, d, sig in loads)
+        # Frozen: the normalised loads are set once, here; with one load the shorthand fields mirror it.
+        object.__setattr__(self, "loads", loads)
+        if len(loads) == 1:
+            for name, value in zip(("load_particle", "load_direction", "pulse"), loads[0]):
+                object.__setattr__(self, name, value)
 
     # ----------------------------------------------------------------- layout
     @property
@@ -205,9 +221,10 @@ class LatticeDAE:
         return out
 
     def external_force(self, t):
-        """f_ext (P, 2) at time t."""
+        """f_ext (P, 2) at time t: Σ_k F_k(t) d_k on the loaded particles (several may share one)."""
         f = np.zeros((self.n_particles, 2))
-        f[self.load_particle] = float(self.pulse.value(t)) * self.load_direction
+        for i, direction, signal in self.loads:
+            f[i] += float(signal.value(t)) * direction
         return f
 
     # ----------------------------------------------------------------- the rigid lock
@@ -527,7 +544,7 @@ class LatticeDAE:
     def powers(self, t, y, yp, modes):
         """Power of the load and the dissipation powers (viscous, Bingham dashpot, friction) at one instant."""
         u, v, d, e, edot, epsB, epsBdot = self._element_rates(y, yp)
-        p_in = float(self.pulse.value(t)) * float(self.load_direction @ v[self.load_particle])
+        p_in = sum(float(signal.value(t)) * float(direction @ v[i]) for i, direction, signal in self.loads)
         lin = ~self.nonlinear
         viscous = float(np.sum(self.C_e[lin] * edot[lin] ** 2))
         bingham = friction = 0.0
@@ -607,6 +624,6 @@ def _csc_coords(m: sp.csc_matrix):
 
 
 def element_constants(lattice, zeta: float):
-    """K_e and C_e of every element of a lattice: fraction × weak factor × (1/3, 2ζ/3) (CONVENTIONS §1, §3)."""
+    """K_e and C_e of every element of a lattice: fraction × weak factor × (1/3, 2ζ/3) (hexbem.conventions §1, §3)."""
     k = lattice.fraction * lattice.factor * ELEMENT_STIFFNESS
     return k, 2.0 * zeta * k

@@ -6,12 +6,11 @@ atomically (temporary file, then rename) by :func:`save_figure`.
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import atomic_path
 from .geometry import CELL_CONFIGURATIONS
 
 
@@ -27,15 +26,10 @@ def _pyplot():
 def save_figure(fig, path) -> Path:
     """Write ``fig`` to ``path`` (PNG) through a temporary file in the same directory, then close it."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
     try:
-        fig.savefig(tmp, dpi=150, bbox_inches="tight")
-        os.replace(tmp, path)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=150, bbox_inches="tight")
     finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
         fig.clf()
         _pyplot().close(fig)
     return path

@@ -12,7 +12,9 @@ Results go to ``<out>/runs/<name>.nc`` with the attribute ``validate_hash``, the
 file text, the hexbem version and :func:`code_version` (a hash of the package sources that
 determine results). A later call reuses a results file whose hash matches and that was not
 interrupted; anything else is recomputed. Laplace-domain and inverse-Laplace references are cached
-the same way (``.npz``).
+the same way (``.npz``). The far fields of the ``bem`` runs (sampled kernels, modal fits) come from the
+far-field store (:mod:`hexbem.cache`), shared by every case directory, so variants with the same far field
+compute it once. The shipped cases are found wherever hexbem is installed (:mod:`hexbem.shipped`).
 
 Modes
 -----
@@ -79,15 +81,18 @@ from . import geometry as geo  # noqa: E402
 from . import simulation as sim  # noqa: E402
 from .case import CASE_FILE, CaseError, load_case  # noqa: E402
 from .results import read_dataset, write_dataset  # noqa: E402
+from .shipped import cases_root, shipped_case_path, shipped_cases  # noqa: E402,F401 (re-exported)
 from .units import WAVE_SPEED_P  # noqa: E402
+from .tomltext import dump_toml, merge  # noqa: E402
+from .atomic import atomic_path, write_text  # noqa: E402
 
 PACKAGE = Path(__file__).resolve().parent
 ROOT = PACKAGE.parent
 
-#: The paper's event counts for its own lattice (CONVENTIONS §6).
+#: The paper's event counts for its own lattice (hexbem.conventions §6).
 PAPER_EVENTS = {"elements": 18, "events": 50, "stick_slip": 6, "slip_stick": 6, "into_lock": 19, "lock_stick": 19}
 PAPER_EVENTS_NOTE = ("The paper's lattice realisation (its random perturbation) and the position of its weak "
-                     "cluster are unknown, and it leaves K_l and C_f open (CONVENTIONS §6), so these counts are "
+                     "cluster are unknown, and it leaves K_l and C_f open (hexbem.conventions §6), so these counts are "
                      "comparable in kind (which transitions occur, where, roughly how many), not equal in number.")
 #: Signal speed (ℓ ω0) used for the windows "before the first edge reflection". The damped (Kelvin–Voigt,
 #: ζ = 0.2) lattice is not strictly hyperbolic: an edge reflection arrives as a precursor well before the
@@ -406,57 +411,6 @@ def _git_commit() -> str:
         return "unknown"
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if not math.isfinite(v):
-            raise ValueError(f"cannot write {v!r} to TOML")
-        r = repr(v)
-        return r if any(c in r for c in ".e") else r + ".0"
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=False)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def dump_toml(data: dict, header: str = "") -> str:
-    """TOML text of a case dictionary (sections of scalars and arrays, arrays of tables inside a section).
-
-    >>> text = dump_toml({"lattice": {"N": 4}, "nonlinearity": {"enabled": True,
-    ...                   "weak_clusters": [{"center": [-1.0, 1.7], "radius": 0.9}]}})
-    >>> tomllib.loads(text)["nonlinearity"]["weak_clusters"][0]["radius"]
-    0.9
-    """
-    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
-    for section, table in data.items():
-        lines += ["", f"[{section}]"]
-        tables = {k: v for k, v in table.items() if isinstance(v, list) and v and all(isinstance(x, dict) for x in v)}
-        for key, value in table.items():
-            if key not in tables:
-                lines.append(f"{key} = {_toml_value(value)}")
-        for key, items in tables.items():
-            for item in items:
-                lines += ["", f"[[{section}.{key}]]"] + [f"{k} = {_toml_value(v)}" for k, v in item.items()]
-    return "\n".join(lines).lstrip("\n") + "\n"
-
-
-def merge(base: dict, overrides: dict) -> dict:
-    """``base`` with ``overrides`` ({section: {key: value}}) applied; a value None deletes the key."""
-    out = {k: dict(v) if isinstance(v, dict) else v for k, v in base.items()}
-    for section, keys in overrides.items():
-        table = out.setdefault(section, {})
-        for key, value in keys.items():
-            if value is None:
-                table.pop(key, None)
-            else:
-                table[key] = value
-    return out
-
-
 # =====================================================================================================
 # The plan: which runs, sizes and sweeps
 # =====================================================================================================
@@ -553,34 +507,10 @@ def _bar(progress, **kw):
     return tqdm(disable=not progress, dynamic_ncols=True, **kw)
 
 
-def _readable(path) -> None:
-    """Give a file made by mkstemp (mode 0600) the usual permissions of a new file (0666 less the umask)."""
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(path, 0o666 & ~umask)
-
-
-def _atomic(path: Path, suffix: str, write) -> Path:
-    """Write ``path`` atomically: ``write(tmp)`` fills a temporary file beside it, which then replaces it."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
-    os.close(fd)
-    try:
-        write(tmp)
-        _readable(tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-    return path
-
-
-def _atomic_write_text(path: Path, text: str) -> Path:
-    return _atomic(path, ".tmp", lambda tmp: Path(tmp).write_text(text, encoding="utf-8"))
-
-
 def _atomic_savez(path: Path, **arrays) -> Path:
-    return _atomic(path, ".npz", lambda tmp: np.savez(tmp, **arrays))
+    with atomic_path(path, ".npz") as tmp:
+        np.savez(tmp, **arrays)
+    return path
 
 
 class Runner:
@@ -606,7 +536,7 @@ class Runner:
     def source_data(self, source: str) -> tuple[dict, str, Path]:
         path = self.cases_dir / source / CASE_FILE
         if not path.exists():
-            raise CaseError(f"{path}: shipped case not found (hexbem validate runs from a source tree with cases/)")
+            raise CaseError(f"{path}: shipped case not found (cases directory {self.cases_dir})")
         text = path.read_text()
         return tomllib.loads(text), text, path.parent
 
@@ -621,7 +551,7 @@ class Runner:
             directory = self.runs_dir / spec.name
             target = directory / CASE_FILE
             if not target.exists() or target.read_text() != text:
-                _atomic_write_text(target, text)
+                write_text(target, text)
         case = load_case(directory)
         return case, directory, text, case.time.end
 
@@ -654,68 +584,23 @@ class Runner:
             bar.set_postfix_str(f"{n_events} events", refresh=False)
 
         start = time.perf_counter()
-        shared = self._link_kernel(case)
+        # The far field (kernel or modal fit) comes from the far-field store (hexbem.cache), which every case
+        # directory shares: the variants of a case with the same far field compute it once.
         try:
             ds, hist = sim.simulate(case, t_end=t_end, progress=progress)
         finally:
             bar.close()
-            if shared:
-                self._store_kernel(case, shared)
         wall = time.perf_counter() - start
         self.simulated.append(spec.name)
         ds.attrs.update({"validate_hash": key, "validate_code_version": self.code, "validate_wall_s": wall,
                          "validate_run": spec.name})
-        _readable(write_dataset(ds, path))
+        write_dataset(ds, path)
         if str(ds.attrs.get("status", "")).startswith("interrupted"):
             raise KeyboardInterrupt
         self.say(f"ran {spec.name}: {hist.message}, {hist.stats.get('events', 0)} events, {wall:.1f} s")
         res = RunResult(spec.name, ds, case, directory, path, False, wall, spec)
         self.by_hash[key] = self.results[spec.name] = res
         return res
-
-    # Variants differ in solver or output settings but mostly share their far field's kernel, which
-    # hexbem.kernel caches per case directory (CASE/kernels/kernel-N*.nc, tens to hundreds of MB). One copy
-    # per kernel hash is kept in runs/kernels/ and linked into each variant's directory, so it is computed
-    # once; hexbem.kernel still checks the hash and length of what it finds and recomputes if they differ.
-    def _kernel_files(self, case):
-        if case.boundary.kind != "bem" or case.boundary.far_field != "half-plane":
-            return None
-        try:
-            directory = Path(case.directory).resolve()
-            if self.runs_dir.resolve() not in directory.parents:
-                return None        # a shipped case keeps its own kernels, as `hexbem kernel` does
-            from . import kernel as K
-
-            key = K.kernel_hash(case.lattice.N, float(case.medium.damping_ratio), float(case.boundary.kernel_dt),
-                                float(case.boundary.kernel_tolerance), str(case.boundary.ilt))
-            local = Path(K.kernel_path(case))
-            store = self.runs_dir / "kernels" / f"kernel-N{case.lattice.N}-{key[:16]}.nc"
-            return local, store
-        except Exception:  # noqa: BLE001 - sharing is an optimisation only
-            return None
-
-    def _link_kernel(self, case):
-        files = self._kernel_files(case)
-        if files is None:
-            return None
-        local, store = files
-        if store.exists() and not local.exists():
-            local.parent.mkdir(parents=True, exist_ok=True)
-            try:
-                local.symlink_to(os.path.relpath(store, local.parent))
-            except OSError:
-                return None
-        return files
-
-    def _store_kernel(self, case, files):
-        local, store = files
-        try:
-            if local.exists() and not local.is_symlink():
-                store.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(local, store)
-                local.symlink_to(os.path.relpath(store, local.parent))
-        except OSError:
-            pass
 
     def cached(self, name: str, key_data: dict, compute, roots=RUN_CODE):
         """Arrays from ``runs/<name>.npz`` if its key matches ``key_data`` and the code version of the modules
@@ -896,7 +781,7 @@ class Report:
     def figure(self, plot, name: str) -> str:
         from .plots import save_figure
 
-        _readable(save_figure(plot.figure, self.out / name))
+        save_figure(plot.figure, self.out / name)
         self.figures.append(name)
         return f"![{name}]({name})\n\n{plot.caption}\n"
 
@@ -977,7 +862,8 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
     """Run (or reuse) everything, write ``<out>/README.md`` and its figures; returns the README path.
 
     ``plan`` overrides the sizes (:func:`quick_plan` / :func:`full_plan` by default), ``cases_dir`` the
-    shipped cases (default ``<repository>/cases``), ``runs_dir`` the results cache (default ``<out>/runs``).
+    shipped cases (default :func:`hexbem.shipped.cases_root`: the installed package data, or the checkout's
+    ``cases/``; so it runs from any directory), ``runs_dir`` the results cache (default ``<out>/runs``).
     """
     from . import figures as F
 
@@ -985,7 +871,7 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
     plan = plan or (quick_plan() if quick else full_plan())
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cases_dir = Path(cases_dir) if cases_dir else (ROOT / "cases" if (ROOT / "cases").is_dir() else Path("cases"))
+    cases_dir = Path(cases_dir) if cases_dir else cases_root()
     runs_dir = Path(runs_dir) if runs_dir else out / "runs"
     rep = Report(out, plan)
     outer = _bar(progress, total=7, desc="hexbem validate", unit="stage", position=0)
@@ -1334,7 +1220,7 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
         text = _render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fig8, fig9, lin_rows,
                        nl_rows, figs_nl, figs13, fig14, ev_rows, kern_rows, conv_text, runner, large_t,
                        time.perf_counter() - wall0, same_system, nl_notes, perm_rows, perm_spacing)
-        readme = _atomic_write_text(out / "README.md", text)
+        readme = write_text(out / "README.md", text)
     finally:
         outer.close()
     return readme

@@ -2,7 +2,7 @@
 
 The constitutive law of one element of the near-field lattice (paper Section
 4.1, Eqs. 37–42 and Box III, Eqs. 39–41), in the dimensionless units of
-CONVENTIONS §1. Every function here is pure and vectorised over elements: the
+hexbem.conventions §1. Every function here is pure and vectorised over elements: the
 arguments are 1-D arrays with one entry per element (scalars broadcast), and
 there are no per-element Python loops.
 
@@ -44,7 +44,7 @@ States:
   so that stick and slip rows both have ∂r/∂ε̇_B = 1 and the same units
   (a rate). Force ``F = F_KV = F_tr − C_e ε̇_B``; on the solution this equals
   the Bingham force ``C_f ε̇_B + σ F_cr`` of Eq. (40). Requires ``C_e + C_f > 0``.
-- **lock** (Eq. 41, with the erratum sin α for cos α in Eq. 38, CONVENTIONS
+- **lock** (Eq. 41, with the erratum sin α for cos α in Eq. 38, hexbem.conventions
   §6): residual ``ε̇_B = 0``; force ``F = F_tr + F_l``.
 
 In one formula, used by :func:`element_force`::
@@ -61,7 +61,7 @@ The paper's lock is "the inelastic collision of two particles; … the rheologic
 element between these particles can be considered rigid until their relative
 motion is reversed" (Section 4.1), entered at ``d ≤ d_min`` and left at ``ė ≥ 0``.
 It leaves open what an element released below ``d_min`` does when its particles
-approach again (CONVENTIONS §6); never locking again lets particles pass through
+approach again (hexbem.conventions §6); never locking again lets particles pass through
 each other (measured on main before this rule: bond (0,0)–(−1,1) of
 ``cases/nonlinear-N8-2MN`` compressed to 0.45 d0 and a triangle inverted). Two
 rules are implemented, chosen by ``ElementParams.lock``:
@@ -243,7 +243,7 @@ def _arr(x, n=None, dtype=float):
 
 @dataclass(frozen=True, eq=False)
 class ElementParams:
-    """Material parameters of ``n`` BKV elements, dimensionless (CONVENTIONS §1).
+    """Material parameters of ``n`` BKV elements, dimensionless (hexbem.conventions §1).
 
     All fields are read-only 1-D float arrays of length ``n`` (``linear`` is
     bool). Scalars broadcast to the length of the longest argument.

@@ -10,7 +10,7 @@ Boundary kinds:
   is held fixed. Inside the case's near field the elements are the case's (BKV elements away from
   its Γ, its perturbation and weak clusters); outside they are linear Kelvin–Voigt elements with
   frozen geometry, i.e. the far field. Until the first reflection from the fixed edge returns
-  (about 2·(fixed_N √3/2)/c_P, c_P = 0.612) this is the exact half-plane (CONVENTIONS §5).
+  (about 2·(fixed_N √3/2)/c_P, c_P = 0.612) this is the exact half-plane (hexbem.conventions §5).
 - ``bem``: the case's near field alone, with the far field through the boundary equation (Eqs. 44–46,
   :mod:`hexbem.convolution`, with drift feedback at rate ``boundary.stabilization``).
   ``far_field = "half-plane"`` takes the kernels of :mod:`hexbem.kernel` (``kernel = "direct"``) or
@@ -26,8 +26,9 @@ import numpy as np
 from . import diagnostics as diag, geometry as geo, rheology as rh
 from .convolution import HistoryConvolution, ModalConvolution
 from .farfield import FarFieldInterface, finite_far_field_kernel, finite_far_field_modes
+from .loads import stop_times
 from .model import LatticeDAE, element_constants
-from .results import make_dataset
+from .results import ENERGY_NAMES, make_dataset
 from .solver import QUADRATURES, integrate
 
 
@@ -85,8 +86,8 @@ def build_dae(case, N_total: int | None = None, kernel=None):
         boundary = None
     dae = LatticeDAE(position=lat.position, bonds=lat.bonds, mass=lat.mass, free=free, K_e=K_e, C_e=C_e,
                      nonlinear=nonlinear, params=params, geometric=geometric,
-                     load_particle=lat.index(*case.load.particle), load_direction=np.asarray(case.load.direction),
-                     pulse=case.pulse(), hysteresis=nlspec.hysteresis, impact_law=nlspec.impact,
+                     loads=tuple((lat.index(*load.particle), load.direction, load.signal) for load in case.loads()),
+                     hysteresis=nlspec.hysteresis, impact_law=nlspec.impact,
                      boundary=boundary)
     return dae, lat, np.flatnonzero(inside_p), np.flatnonzero(inside)
 
@@ -118,11 +119,13 @@ def simulate(case, t_end: float | None = None, progress=None, kernel_progress=No
     """Run a case; returns ``(dataset, history)``. The dataset is marked ``complete = 0`` if the run stopped early."""
     t_end = case.time.end if t_end is None else t_end
     kernel = far_field_kernel(case, t_end, kernel_progress) if case.boundary.kind == "bem" else None
+    if hasattr(kernel_progress, "close"):   # the far field is done: end its display before the run's starts
+        kernel_progress.close()
     dae, lat, particles, elements = build_dae(case, kernel=kernel)
     dt = case.time.output_interval
     t_out = np.arange(1, int(np.floor(t_end / dt + 1e-9)) + 1) * dt
     hist = integrate(dae, t_out, rtol=case.solver.rtol, atol=case.solver.atol,
-                     max_events=case.solver.max_events, stops=(case.pulse().duration,), progress=progress)
+                     max_events=case.solver.max_events, stops=stop_times(case.loads()), progress=progress)
     return to_dataset(case, dae, lat, particles, elements, hist), hist
 
 
@@ -171,6 +174,10 @@ def to_dataset(case, dae, lat, particles, elements, hist):
         "energy_kinetic": kinetic,
         "energy_stored": stored,
         "energy_dissipated": q[:, 1] + q[:, 2] + q[:, 3] + lock,
+        "energy_dissipated_viscous": q[:, 1],
+        "energy_dissipated_bingham": q[:, 2],
+        "energy_dissipated_friction": q[:, 3],
+        "energy_dissipated_lock": lock,
         "energy_radiated": q[:, 4],
         "work_input": q[:, 0],
     }
@@ -182,7 +189,8 @@ def to_dataset(case, dae, lat, particles, elements, hist):
     local_bonds = np.array([[pmap[int(i)], pmap[int(j)]] for i, j in lat.bonds[elements]]).reshape(-1, 2)
     attrs = {
         "case": case.name,
-        "case_toml": _toml_text(case),
+        "case_toml": case.to_toml(),
+        "case_directory": str(case.directory.resolve()),
         "boundary_kind": case.boundary.kind,
         "complete": int(hist.complete),
         "status": hist.message,
@@ -212,7 +220,8 @@ def to_dataset(case, dae, lat, particles, elements, hist):
         events={"time": hist.event_time, "element": ev_el, "from": hist.event_from, "to": hist.event_to},
         length_scale=med.scale("length"), velocity_scale=med.scale("velocity"), energy_scale=med.scale("energy"),
         attrs=attrs, title=f"hexbem run of case {case.name}", triangles=triangles,
-        triangle_min_area_ratio=area_min, triangle_min_area_time=area_time, element_min_length_ratio=length_min)
+        triangle_min_area_ratio=area_min, triangle_min_area_time=area_time, element_min_length_ratio=length_min,
+        receivers=case.output.receivers, loads=case.loads(), force_scale=med.scale("force"))
     ds.attrs["energy_balance_residual"] = energy_balance(ds)
     tolerance = case.solver.energy_tolerance
     ds.attrs["energy_tolerance"] = tolerance
@@ -229,9 +238,28 @@ def to_dataset(case, dae, lat, particles, elements, hist):
     first = diag.first_inversion(area, time)
     if first is not None:
         ds.attrs["interpenetration_warning"] = diag.interpenetration_warning(ds, *first, ds.attrs["inverted_triangles"])
-    return ds
+    return select_variables(ds, case.output.variables)
 
 
-def _toml_text(case) -> str:
-    path = case.directory / "case.toml"
-    return path.read_text() if path.exists() else ""
+#: The results variables each ``output.variables`` name stands for (the fields of every particle or element).
+FIELD_VARIABLES = {
+    "displacement": ("displacement",),
+    "velocity": ("velocity", "receiver_velocity"),
+    "state": ("state",),
+    "energy": tuple(ENERGY_NAMES),
+}
+
+
+def select_variables(ds, variables):
+    """``ds`` without the fields that ``variables`` (``output.variables``) leaves out. The receiver
+    displacements, the event log and the diagnostics stay: they are small, and the attributes (energy
+    balance, area ratios) were computed from the full fields before they were dropped.
+
+    >>> import xarray as xr
+    >>> ds = xr.Dataset({"displacement": ("t", [0.0]), "velocity": ("t", [0.0]), "state": ("t", [0])})
+    >>> list(select_variables(ds, ["displacement"]).data_vars)
+    ['displacement']
+    """
+    keep = set(variables)
+    drop = [name for field, names in FIELD_VARIABLES.items() if field not in keep for name in names if name in ds]
+    return ds.drop_vars(drop)

@@ -1,4 +1,4 @@
-"""Units: the one place where SI quantities meet hexbem's dimensionless lattice (CONVENTIONS §1).
+"""Units: the one place where SI quantities meet hexbem's dimensionless lattice (hexbem.conventions §1).
 
 Inside hexbem, lengths are in the interparticle distance ℓ, time in 1/ω0 with
 ω0 = sqrt(3 K_e / M) the particle frequency (Section 3), masses in the

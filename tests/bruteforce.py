@@ -1,4 +1,4 @@
-"""Brute-force truncated half-plane for the tests (CONVENTIONS §5): plain functions, no hexbem.greens.
+"""Brute-force truncated half-plane for the tests (hexbem.conventions §5): plain functions, no hexbem.greens.
 
 A patch is the half-hexagon of dimension L (hexbem.geometry), assembled by the
 triangle rule (hexbem.assembly) and fixed on its outer boundary (its own Γ,

@@ -8,7 +8,7 @@ rigid lock and the cascade of transitions that become due at the same instant. I
 from their module docstrings, and :func:`from_dae` only *reads* the lattice data and parameters that a
 :class:`~hexbem.model.LatticeDAE` holds (arrays and the pulse's parameters; none of its methods).
 
-Model (dimensionless, CONVENTIONS §1). Particles with masses m (diagonal); the particles without dofs
+Model (dimensionless, hexbem.conventions §1). Particles with masses m (diagonal); the particles without dofs
 are held at u = 0 (here: through a zero inverse mass). Each element between particles i and j acts
 along its unit direction n with elongation e and rate ė:
 

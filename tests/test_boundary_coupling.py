@@ -55,7 +55,7 @@ def _rel(a, b):
 
 
 def test_kernel_limits():
-    # β(0) = 0 and β̇(0) = M_F⁻¹ (CONVENTIONS §4): the modal sum's completeness, independent of the time grid.
+    # β(0) = 0 and β̇(0) = M_F⁻¹ (hexbem.conventions §4): the modal sum's completeness, independent of the time grid.
     k = finite_far_field_kernel(4, 8, 0.2, 0.05, 1.0)
     from hexbem.lattice import build_lattice
 

@@ -1,5 +1,6 @@
 """The CLI prints a correct summary and writes the lattice figure."""
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -14,7 +15,7 @@ CASES = Path(__file__).resolve().parents[1] / "cases"
 def test_info_nonlinear_N12(capsys):
     assert main(["info", str(CASES / "nonlinear-N12-2MN")]) == 0
     out = capsys.readouterr().out
-    # 247 particles for N = 12, 37 on Γ (CONVENTIONS §2); 2 MN = 0.1804 in units of 3 K_e ℓ.
+    # 247 particles for N = 12, 37 on Γ (hexbem.conventions §2); 2 MN = 0.1804 in units of 3 K_e ℓ.
     assert "N = 12: 247 particles (210 free, 37 on Γ)" in out
     assert "1 left surface: 1, 2 left slope: 11, 3 left corner: 1, 4 bottom: 11" in out
     assert "F̂ = 2e+06 N = 0.1804" in out
@@ -68,7 +69,7 @@ def test_modal_fit_shows_each_phase(tmp_path):
                                  '[output]\nreceivers = [[0, 0]]\n')
     proc = subprocess.run([sys.executable, "-m", "hexbem.cli", "kernel", str(d)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    assert "Lanczos block" in proc.stderr and "4/4 [" in proc.stderr and "eigen-solve" in proc.stderr
+    assert "Lanczos block" in proc.stderr and "eigen-solve = 4/4 (100 %)" in proc.stderr and "eigen-solve" in proc.stderr
     assert proc.stderr.index("Lanczos block") < proc.stderr.index("eigen-solve")
     assert "damped oscillators" in proc.stdout
 
@@ -110,11 +111,15 @@ def test_quiet_on_a_fresh_case_prints_nothing(tmp_path, kind, command):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout == "" and proc.stderr == ""
     assert not list(elsewhere.iterdir())
+    # The far field goes to the far-field store shared by all cases (hexbem.cache; the session's temporary
+    # one, tests/conftest.py), not into the case directory.
+    fits = list((Path(os.environ["HEXBEM_CACHE_DIR"]) / "modal").glob("modal-N3-*-T*.nc"))
+    assert not (d / "kernels").exists()
     if command == "run":
         assert (d / "results" / f"fresh-{kind}.nc").exists()
-        assert any((d / "kernels").iterdir()) if kind == "bem" else not (d / "kernels").exists()
+        assert fits or kind == "fixed"
     elif command == "kernel":
-        assert [p.name for p in (d / "kernels").iterdir()] == ["modal-N3.nc"]
+        assert fits and sorted(p.name for p in d.iterdir()) == ["case.toml"]
     else:
         assert (d / "lattice.png").exists()
 

@@ -8,7 +8,7 @@ from hexbem import boundary, geometry as geo
 
 @pytest.mark.parametrize("N", [1, 2, 3, 8, 12, 24])
 def test_particle_and_gamma_counts(N):
-    # Closed forms of CONVENTIONS §2: (N+1)(2N+1) − N(N+1)/2 particles, 3N + 1 on Γ.
+    # Closed forms of hexbem.conventions §2: (N+1)(2N+1) − N(N+1)/2 particles, 3N + 1 on Γ.
     assert len(geo.near_field_particles(N)) == (N + 1) * (2 * N + 1) - N * (N + 1) // 2
     gamma = boundary.interface(N)
     assert len(gamma) == 3 * N + 1 == len(set(gamma))

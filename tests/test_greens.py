@@ -1,4 +1,4 @@
-"""Half-plane Green's displacements (hexbem.greens) against independent checks (CONVENTIONS §5)."""
+"""Half-plane Green's displacements (hexbem.greens) against independent checks (hexbem.conventions §5)."""
 
 import cmath
 import math

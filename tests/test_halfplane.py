@@ -4,11 +4,11 @@ Referees:
 
 * a big lattice with a fixed edge (the half-hexagon of dimension 30 with its Γ_30 held), solved
   exactly by modal superposition (scipy.linalg.eigh; C = 2ζK so the modes decouple). Until waves
-  reflected at the fixed edge return it *is* the half-plane (CONVENTIONS §5); from the source
+  reflected at the fixed edge return it *is* the half-plane (hexbem.conventions §5); from the source
   (0, 0) the edge is 26 rows away, so t ≤ 30 is far from any reflection;
 * the continuum limit: the impulse response of the surface displacement under a vertical point
   load grows like the Flamant solution, t·g_zz(t) → 2(1−ν²)/(πE) with ν = 1/4, E = 2.5 μ,
-  μ = √3 K_e/4 (K_e = 1/3; CONVENTIONS §1), i.e. 1.65399.
+  μ = √3 K_e/4 (K_e = 1/3; hexbem.conventions §1), i.e. 1.65399.
 """
 
 from __future__ import annotations

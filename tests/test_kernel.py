@@ -16,6 +16,7 @@ kernel's own estimate). Kernels are computed at N = 2 or 4 to keep the file well
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import mpmath
 import numpy as np
@@ -204,12 +205,13 @@ class Counter:
         monkeypatch.setattr(K, "compute_kernel", counted)
 
 
-def test_kernel_for_case_reuses_and_recomputes(tmp_path, monkeypatch):
+def test_kernel_for_case_reuses_and_recomputes(tmp_path, monkeypatch, private_store):
     count = Counter(monkeypatch)
     case = make_case(tmp_path)
     a = K.kernel_for_case(case)
-    path = tmp_path / "kernels" / "kernel-N2.nc"
-    assert path.is_file() and a.params["origin"] == "computed" and len(count.calls) == 1
+    path = K.kernel_store_path(case)
+    assert path.is_file() and path.parent == private_store / "kernel" and a.params["path"] == str(path)
+    assert a.params["origin"] == "computed" and len(count.calls) == 1 and not (tmp_path / "kernels").exists()
     b = K.kernel_for_case(case)
     assert b.params["origin"] == "reused" and len(count.calls) == 1
     np.testing.assert_array_equal(a.kernel.beta_ddot, b.kernel.beta_ddot)
@@ -217,16 +219,17 @@ def test_kernel_for_case_reuses_and_recomputes(tmp_path, monkeypatch):
     c = K.kernel_for_case(case, t_end=1.0)
     assert c.params["origin"] == "reused" and len(c.kernel.beta) == 21 and len(count.calls) == 1
     np.testing.assert_array_equal(c.kernel.beta, a.kernel.beta[:21])
-    # a longer one, another ζ or another N recomputes
+    # a longer one (which then replaces the shorter file), another ζ or another N recomputes
     K.kernel_for_case(case, t_end=4.0)
-    assert len(count.calls) == 2
+    assert len(count.calls) == 2 and not path.exists() and K.kernel_store_path(case).name.endswith("-T4.0.nc")
     K.kernel_for_case(make_case(tmp_path, zeta=0.25, end=4.0))
     assert len(count.calls) == 3
     d = K.kernel_for_case(make_case(tmp_path, zeta=0.25, end=4.0))
     assert d.params["origin"] == "reused" and len(count.calls) == 3
     e = K.kernel_for_case(make_case(tmp_path, N=1, zeta=0.25, end=4.0))
     assert e.kernel.n == 8 and len(count.calls) == 4
-    assert (tmp_path / "kernels" / "kernel-N1.nc").is_file()
+    assert Path(e.params["path"]).name.startswith("kernel-N1-")
+    assert len(list((private_store / "kernel").glob("*.nc"))) == 3
 
 
 def test_hash_covers_parameters():
@@ -264,13 +267,13 @@ def test_netcdf_round_trip(tmp_path, k2):
     assert back.errors == dict(k2.errors) and back.params["windows"] == k2.params["windows"]
 
 
-def test_refuses_unattainable_tolerance(tmp_path):
+def test_refuses_unattainable_tolerance(tmp_path, private_store):
     # 1e-14 is below the estimate's floor (aliasing e^{-26} and rounding, ~1e-10): refinement stops
     # when it no longer helps, and nothing is written.
     case = make_case(tmp_path, end=2.0, tol=1e-14)
     with pytest.raises(ValueError, match=r"requested accuracy not reached: estimated .* > tolerance 1\.00e-14"):
         K.kernel_for_case(case)
-    assert not (tmp_path / "kernels" / "kernel-N2.nc").exists()
+    assert K.kernel_store_path(case) is None and not list((private_store / "kernel").glob("*.nc"))
 
 
 def test_talbot_is_refused_with_reason():

@@ -10,7 +10,7 @@ from hexbem.loads import Pulse
 import bruteforce as bf
 
 ZETA = 0.2
-PULSE = Pulse(amplitude=0.00902)            # 0.1 MN in force units (CONVENTIONS §1), Ω_F = 0.5, one period
+PULSE = Pulse(amplitude=0.00902)            # 0.1 MN in force units (hexbem.conventions §1), Ω_F = 0.5, one period
 RECEIVERS = [(0, 0), (8, 4)]
 # BKV + boundary against the half-plane at s = iΩ: measured 1.3e-15 of the largest displacement, ×100.
 ROUNDING_BKV_HALFPLANE = 1.3e-13

@@ -23,7 +23,7 @@ def test_mass_split_on_gamma():
         expected_far[[0, -1]] = 1 / 3
         expected_far[[N, 2 * N]] = 2 / 3
         np.testing.assert_allclose(far, expected_far, rtol=0, atol=1e-15)
-        # CONVENTIONS §4: M_F⁻¹ = 3, 2, …, 1.5 at the corners.
+        # hexbem.conventions §4: M_F⁻¹ = 3, 2, …, 1.5 at the corners.
         np.testing.assert_allclose(1 / far[[0, 1, N]], [3, 2, 1.5])
 
 

@@ -14,7 +14,7 @@ from hexbem import boundary as bd
 from hexbem.case import load_case
 from hexbem.kernel import MomentSeries, compute_kernel, inverse_far_mass
 from hexbem.modal import (ModalFit, check_points, gauss_quadrature, lanczos_coefficients, load_modal_fit,
-                          modal_fit, modal_fit_for_case, modal_hash, modal_path, save_modal_fit)
+                          modal_fit, modal_fit_for_case, modal_hash, modal_store_path, save_modal_fit)
 
 ZETA = 0.2
 WINDOW = 40.0
@@ -120,13 +120,18 @@ def test_early_times_against_finite_far_field(fit2):
         assert np.abs(got - want).max() < 1e-10 * np.abs(want).max()
 
 
-def test_fit_file_round_trip_and_case_reuse(tmp_path, fit2, monkeypatch):
+def test_fit_file_round_trip_and_case_reuse(tmp_path, fit2, monkeypatch, private_store):
     path = save_modal_fit(fit2, tmp_path / "m.nc")
     back = load_modal_fit(path)
     np.testing.assert_array_equal(back.poles, fit2.poles)
     np.testing.assert_array_equal(back.vectors, fit2.vectors)
-    assert back.info["hash"] == fit2.info["hash"] == modal_hash(2, ZETA, WINDOW, 1e-8)
+    assert back.info["hash"] == fit2.info["hash"] == modal_hash(2, ZETA, 1e-8)
     assert (back.blocks, back.error_t, back.error_s) == (fit2.blocks, fit2.error_t, fit2.error_s)
+    # the per-time estimate comes back, so a loaded fit judges shorter windows as the fit itself does
+    for t_window in (0.35, 5.0, WINDOW):
+        assert back.error_t_within(t_window) == fit2.error_t_within(t_window)
+    assert fit2.error_t_within(WINDOW) == pytest.approx(fit2.error_t, rel=1e-12)
+    assert fit2.error_t_within(2 * WINDOW) == np.inf and fit2.serves(10.0) and not fit2.serves(2 * WINDOW)
 
     d = tmp_path / "case"
     d.mkdir()
@@ -138,13 +143,19 @@ def test_fit_file_round_trip_and_case_reuse(tmp_path, fit2, monkeypatch):
     calls = []
     real = hm.modal_fit
     monkeypatch.setattr(hm, "modal_fit", lambda *a, **k: calls.append(a) or real(*a, **k))
+    assert modal_store_path(case) is None
     first = modal_fit_for_case(case)
-    assert first.info["origin"] == "computed" and modal_path(case).is_file() and len(calls) == 1
+    entry = modal_store_path(case)
+    assert first.info["origin"] == "computed" and first.info["path"] == str(entry) and len(calls) == 1
+    assert entry.is_file() and entry.parent.parent == private_store and not (d / "kernels").exists()
     again = modal_fit_for_case(case)
     assert again.info["origin"] == "reused" and len(calls) == 1
     np.testing.assert_array_equal(again.vectors, first.vectors)
-    modal_fit_for_case(case, t_end=20.0)                   # another window: another hash, refitted
-    assert len(calls) == 2
+    longer = modal_fit_for_case(case, t_end=20.0)           # a longer window: refitted, replacing the shorter
+    assert len(calls) == 2 and longer.info["origin"] == "computed" and not entry.exists()
+    shorter = modal_fit_for_case(case)                      # ... which now serves the case's own window
+    assert shorter.info["origin"] == "reused" and shorter.t_window == 20.0 and len(calls) == 2
+    assert shorter.info["t_requested"] == 12.0 and shorter.info["error_t_requested"] <= 1e-8
 
 
 def test_bad_inputs():

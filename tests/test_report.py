@@ -609,31 +609,37 @@ def test_validate_parser():
     assert not parser.parse_args(["validate"]).quick
 
 
-def test_variants_share_one_kernel_file(tmp_path):
-    K = pytest.importorskip("hexbem.kernel")
-    from types import SimpleNamespace
+def test_variants_share_the_far_field_store(tmp_path, monkeypatch, private_store):
+    # Two variants of a shipped case that differ in solver settings but not in their far field: the second run
+    # reuses the first one's modal fit from the far-field store; nothing is linked or written beside the runs.
+    import hexbem.modal as hm
 
-    def case(name):
-        return SimpleNamespace(directory=tmp_path / "runs" / name, lattice=SimpleNamespace(N=4),
-                               medium=SimpleNamespace(damping_ratio=0.2),
-                               boundary=SimpleNamespace(kind="bem", far_field="half-plane", kernel_dt=0.05,
-                                                        kernel_tolerance=1e-8, ilt="dehoog"))
-
+    calls = []
+    real = hm.modal_fit
+    monkeypatch.setattr(hm, "modal_fit", lambda *a, **k: calls.append(a) or real(*a, **k))
+    tiny = {"lattice": {"N": 1}, "time": {"end": 1.0, "output_interval": 0.5}, "output": {"receivers": [[0, 0]]},
+            "boundary": {"kind": "bem", "far_field": "half-plane", "kernel": "recursive"}}
     runner = R.Runner(tmp_path / "runs", CASES, progress=False)
-    a, b = case("a"), case("b")
-    files = runner._link_kernel(a)
-    assert files is not None and not files[1].exists()
-    local = Path(K.kernel_path(a))
-    local.parent.mkdir(parents=True)
-    local.write_bytes(b"kernel")                      # what hexbem.kernel would have written
-    runner._store_kernel(a, files)
-    assert local.is_symlink() and files[1].read_bytes() == b"kernel"
-    runner._link_kernel(b)                            # the next variant with the same kernel links to it
-    assert Path(K.kernel_path(b)).read_bytes() == b"kernel"
-    # A shipped case directory (outside runs/) is left alone.
-    shipped = case("x")
-    shipped.directory = CASES / "linear-N8"
-    assert runner._link_kernel(shipped) is None
+    a = runner.run(R.RunSpec("a", "linear-N8", tiny))
+    b = runner.run(R.RunSpec("b", "linear-N8", {**tiny, "solver": {"rtol": 1e-7}}))
+    assert a.complete and b.complete and not b.reused and len(calls) == 1
+    assert [p.parent.name for p in private_store.glob("*/*.nc")] == ["modal"]
+    assert not (tmp_path / "runs" / "kernels").exists()
+    assert sorted(p.name for p in (tmp_path / "runs" / "a").iterdir()) == ["case.toml"]
+
+
+def test_shipped_cases_are_found_from_any_directory(tmp_path, monkeypatch):
+    # hexbem validate's default cases directory does not depend on the working directory (and, installed
+    # non-editable, is the package data; CI checks that install).
+    monkeypatch.chdir(tmp_path)
+    names = R.shipped_cases()
+    assert {"linear-N8", "nonlinear-N8-1MN", "nonlinear-N12-2MN"} <= set(names)
+    assert R.cases_root().is_absolute()
+    assert (R.shipped_case_path("linear-N8") / "case.toml").read_text() == (CASES / "linear-N8" / "case.toml").read_text()
+    with pytest.raises(KeyError, match="no shipped case 'nope'"):
+        R.shipped_case_path("nope")
+    runner = R.Runner(tmp_path / "runs", R.cases_root(), progress=False)
+    assert runner.source_data("linear-N8")[2] == R.shipped_case_path("linear-N8")
 
 
 def test_validate_cli_quiet_prints_nothing(tmp_path, capsys, monkeypatch):

@@ -1,4 +1,4 @@
-"""Units against hand-computed values for the paper's soil (CONVENTIONS §1)."""
+"""Units against hand-computed values for the paper's soil (hexbem.conventions §1)."""
 
 import math
 

@@ -11,8 +11,8 @@ field with Γ held fixed (``fixed_N = N``): the boundary overhead is the ratio o
 ``--big`` adds a big fixed lattice (``fixed_N = 45``). Each configuration runs once to t_end in its
 own subprocess, so that its peak resident memory is its own; the wall time to t = 50, 100 and 200 and
 the cost per simulated time unit between them (flat = a cost per step independent of the history)
-come from that one run. ``setup`` is the far field's kernel or modal fit (computed once per case and
-then reused from ``CASE/kernels/``); the run's wall time includes it only when it had to be computed.
+come from that one run. ``setup`` is the far field's kernel or modal fit (computed once and then
+reused from the far-field store, hexbem.cache); the run's wall time includes it only when it had to be computed.
 The direct kernel of N = 24 to t = 200 would take 2 GB on its own and is skipped unless named with
 ``--kernels direct --cases nonlinear-N24-2MN``. The table lists the machine, its load and the command.
 """
@@ -67,10 +67,7 @@ def run_one(case_name: str, boundary: str, t_end: float) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp) / case_name
         d.mkdir()
-        (d / "case.toml").write_text(text)
-        # The case's stored kernels and modal fits are reused (they are keyed by their own hashes).
-        if (src / "kernels").is_dir():
-            (d / "kernels").symlink_to((src / "kernels").resolve(), target_is_directory=True)
+        (d / "case.toml").write_text(text)      # its far field comes from the shared far-field store
         env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE", OPENBLAS_NUM_THREADS="1")
         out = subprocess.run([sys.executable, "-c", CHILD, str(d), str(t_end)], capture_output=True, text=True,
                              env=env, check=True)

@@ -12,7 +12,8 @@ rule (README, "The lock rule"; :mod:`hexbem.rheology`).
 The rules: ``rigid`` (the default: rigid unilateral constraint, inelastic impact projecting onto every
 locked element), ``rigid-complementarity`` (the same with one-sided impulses, which release the locks an
 impact opens) and ``spring`` (the paper's finite lock spring K_l = 5 K_e, anchored where each lock
-begins, released at ė ≥ 0). The far field's fit is computed once per case and reused (``kernels/``).
+begins, released at ė ≥ 0). The far field's fit is computed once per case and reused (the far-field store,
+hexbem.cache).
 """
 
 from __future__ import annotations
@@ -20,7 +21,6 @@ from __future__ import annotations
 import argparse
 import os
 import platform
-import shutil
 import sys
 import tempfile
 import time
@@ -78,15 +78,10 @@ def run(name: str, rule: str, scratch: Path, t_end: float | None) -> dict:
     d = scratch / f"{name}-{rule}"
     d.mkdir(parents=True, exist_ok=True)
     (d / "case.toml").write_text(with_rule(case_text(name), rule))
-    cache = scratch / f"{name}-kernels"
-    if cache.exists():
-        shutil.copytree(cache, d / "kernels", dirs_exist_ok=True)
     case = load_case(d)
     wall = time.perf_counter()
     ds, hist = simulate(case, t_end=t_end)
     wall = time.perf_counter() - wall
-    if (d / "kernels").exists():
-        shutil.copytree(d / "kernels", cache, dirs_exist_ok=True)
     kinds = {}
     for a, b in zip(ds.event_from.values.tolist(), ds.event_to.values.tolist()):
         kinds[f"{'SPL'[a]}{'SPL'[b]}"] = kinds.get(f"{'SPL'[a]}{'SPL'[b]}", 0) + 1

@@ -7,7 +7,7 @@ Usage::
 
 The big lattice (dimension ``--fixed-N``, edge held fixed) carries the case's near field inside it and
 the regular far field outside; until waves reflected at its edge reach a receiver it *is* the
-half-plane (CONVENTIONS §5). For every receiver of the case the script prints the relative L2
+half-plane (hexbem.conventions §5). For every receiver of the case the script prints the relative L2
 difference of the two displacement histories over [0, t_reflect), where t_reflect is the earliest
 arrival of an edge reflection at that receiver, from the mirror-image path source → edge → receiver
 at a front speed of 1.2 ℓω0: the damped lattice's precursor outruns the long-wave P speed
