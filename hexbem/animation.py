@@ -5,8 +5,8 @@ magnification · u (in ℓ, z down into the medium), elements coloured by their 
 slip orange, lock red), the time in the title in 1/ω0 and ms. The axis limits hold every frame, so the
 lattice moves inside a still frame.
 
-GIF is written by matplotlib's :class:`~matplotlib.animation.PillowWriter` (Pillow comes with
-matplotlib); MP4 by :class:`~matplotlib.animation.FFMpegWriter`, which needs an ffmpeg executable: on
+GIF frames are drawn by redrawing only the moving artists and written by Pillow (which comes with
+matplotlib); MP4 by matplotlib's :class:`~matplotlib.animation.FFMpegWriter`, which needs an ffmpeg executable: on
 ``PATH``, or the one of the optional package ``imageio-ffmpeg``. Movies are written to a temporary file
 in the target directory and renamed, so a reader never sees a half-written one.
 
@@ -23,7 +23,6 @@ from pathlib import Path
 
 import matplotlib
 import numpy as np
-from matplotlib.animation import FFMpegWriter, PillowWriter
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
@@ -107,37 +106,20 @@ def _palette() -> Image.Image:
     return image
 
 
-class PaletteGIFWriter(PillowWriter):
-    """:class:`~matplotlib.animation.PillowWriter` that takes each frame from the figure's Agg canvas as drawn
-    by :func:`_blitter` (not by saving the whole figure again) and maps it onto the fixed :func:`_palette` (a
-    GIF holds 256 colours anyway); the frames, all kept until the file is written, then take a third of the
-    memory of RGB ones."""
-
-    def setup(self, fig, outfile, dpi=None):
-        super().setup(fig, outfile, dpi=dpi)
-        self._palette = _palette()
-
-    def grab_frame(self, **savefig_kwargs):
-        rgb = np.asarray(self.fig.canvas.buffer_rgba())[..., :3]
-        self._frames.append(Image.fromarray(rgb).quantize(palette=self._palette, dither=Image.Dither.NONE))
+def _write_gif(frames, path, fps: float) -> None:
+    """Write RGB ``frames`` (arrays) as a looping GIF with Pillow, each mapped onto the fixed :func:`_palette`
+    (a GIF holds 256 colours anyway, and the quantised frames take a third of the memory of RGB ones)."""
+    palette = _palette()
+    images = [Image.fromarray(rgb).quantize(palette=palette, dither=Image.Dither.NONE) for rgb in frames]
+    images[0].save(path, format="GIF", save_all=True, append_images=images[1:], duration=1000.0 / fps, loop=0)
 
 
-class BlitFFMpegWriter(FFMpegWriter):
-    """:class:`~matplotlib.animation.FFMpegWriter` that pipes the figure's Agg canvas as drawn by
-    :func:`_blitter` to ffmpeg (raw RGBA, the writer's frame format) instead of saving the whole figure."""
+def _mp4_writer(fps: float):
+    """matplotlib's :class:`~matplotlib.animation.FFMpegWriter` (H.264) with the ffmpeg :func:`find_ffmpeg` gives."""
+    from matplotlib.animation import FFMpegWriter
 
-    def grab_frame(self, **savefig_kwargs):
-        self._proc.stdin.write(self.fig.canvas.buffer_rgba())
-
-
-def _writer(suffix: str, fps: float):
-    if suffix == ".gif":
-        return PaletteGIFWriter(fps=fps)
     matplotlib.rcParams["animation.ffmpeg_path"] = find_ffmpeg()
-    writer = BlitFFMpegWriter(fps=fps, codec="h264")
-    if writer.frame_format != "rgba":   # what buffer_rgba() gives; a matplotlib that changed this needs a look
-        raise MovieError(f"matplotlib's FFMpegWriter expects {writer.frame_format!r} frames, not raw RGBA")
-    return writer
+    return FFMpegWriter(fps=fps, codec="h264")
 
 
 def _blitter(fig, view):
@@ -195,15 +177,26 @@ def animate(ds, out, magnification: float | None = None, fps: float = 20, frames
     fig = Figure(figsize=(FRAME_WIDTH, 4.0), dpi=DPI)   # the canvas's pixels are the frames' pixels
     view = LatticeView(fig.add_subplot(), ds, magnification, fixed_limits=indices)
     _freeze_layout(fig, view, indices)
-    draw = _blitter(fig, view)
     with atomic_path(out, out.suffix.lower()) as tmp:   # the writers choose the format by the suffix
-        writer = _writer(out.suffix.lower(), fps)
-        with writer.saving(fig, tmp, dpi=DPI):
+        if out.suffix.lower() == ".gif":
+            # Only the moving artists are redrawn per frame (_blitter), and Pillow writes the frames.
+            draw = _blitter(fig, view)
+            frames = []
             for done, k in enumerate(indices, start=1):
                 draw(k)
-                writer.grab_frame()
+                frames.append(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
                 if progress is not None:
                     progress(done, len(indices))
+            _write_gif(frames, tmp, fps)
+        else:
+            FigureCanvasAgg(fig)
+            writer = _mp4_writer(fps)
+            with writer.saving(fig, tmp, dpi=DPI):
+                for done, k in enumerate(indices, start=1):
+                    view.update(int(k))
+                    writer.grab_frame()
+                    if progress is not None:
+                        progress(done, len(indices))
     return out
 
 

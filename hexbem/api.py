@@ -43,6 +43,13 @@ def simulate(case: Case, t_end: float | None = None, progress: bool = False):
 
     Raises :class:`~hexbem.case.CaseError` for a bad argument and ``ValueError`` when the far field cannot
     reach its accuracy.
+
+    >>> import hexbem
+    >>> case = hexbem.Case.from_dict({"lattice": {"N": 2}, "boundary": {"kind": "fixed", "fixed_N": 4},
+    ...                               "time": {"end": 1.0}})
+    >>> ds = simulate(case)
+    >>> ds.sizes["time"], ds.attrs["complete"], list(ds.receiver.values)
+    (11, 1, ['(0, 0)', '(1, 1)'])
     """
     from .progress import FarFieldProgress, RunProgress, choose_mode
     from .simulation import simulate as run

@@ -301,30 +301,51 @@ def _mark_load(ax, ds, case):
 # --- (a) receiver histories ----------------------------------------------------------------------------
 
 def receiver_figure(ds) -> Figure:
-    """u_x (top) and u_z (bottom, z into the medium) of the receivers (:func:`receiver_histories`) against
-    time: displacement in ℓ (left) and mm (right), time in 1/ω0 (bottom) and ms (top); the time the load acts
-    shaded. ValueError when the file holds no displacements at all."""
+    """The load(s) (top, when the file has ``load_force``: force in units of M ω0² ℓ and MN), then u_x and u_z
+    (z into the medium) of the receivers (:func:`receiver_histories`) against time: displacement in ℓ (left)
+    and mm (right), time in 1/ω0 (bottom) and ms (top); the time the load acts shaded. ValueError when the
+    file holds no displacements at all."""
     case = case_of(ds)
     t = np.asarray(ds.time.values, float)
     histories = receiver_histories(ds, case)
     if not histories:
         raise ValueError("no receiver figure: the file has neither receiver_displacement nor displacement")
-    fig, axes = _new(2, sharex=True)
+    has_load = "load_force" in ds and ds.sizes.get("load", 0) > 0
+    fig, axes = _new(3 if has_load else 2, sharex=True)
+    if has_load:
+        ax, axes = axes[0], axes[1:]
+        _mark_load(ax, ds, case)
+        force = np.asarray(ds.load_force.values, float)
+        for k in range(force.shape[1]):
+            d = np.asarray(ds.load_direction.values[k], float)
+            ax.plot(t, force[:, k], lw=1.4, color="k" if force.shape[1] == 1 else None,
+                    label=f"load at ({int(ds.load_m[k])}, {int(ds.load_n[k])}), direction ({d[0]:g}, {d[1]:g})")
+        ax.axhline(0.0, color="0.5", lw=0.6)
+        ax.set_ylabel("F / (M ω0² ℓ)")
+        ax.set_title("(a) load")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, loc="best")
+        scale = _si_scale(ds, "load_force")
+        _secondary_y(ax, scale and scale * 1e-6, "F (MN)")
+        _secondary_time(ax, ds)
     length = _si_scale(ds, "receiver_displacement") or _si_scale(ds, "displacement")
+    letters = "bc" if has_load else "ab"
     for c, (ax, comp) in enumerate(zip(axes, "xz")):
         _mark_load(ax, ds, case)
         for label, u in histories:
             ax.plot(t, u[:, c], lw=1.4, label=f"particle {label}")
         ax.axhline(0.0, color="0.5", lw=0.6)
         ax.set_ylabel(f"u_{comp} / ℓ" + (" (+: into the medium)" if comp == "z" else ""))
-        ax.set_title(f"({'ab'[c]}) {'horizontal' if comp == 'x' else 'vertical'} displacement")
+        ax.set_title(f"({letters[c]}) {'horizontal' if comp == 'x' else 'vertical'} displacement")
         ax.grid(alpha=0.3)
         ax.set_xlim(t[0], t[-1])
         _secondary_y(ax, length and length * 1e3, f"u_{comp} (mm)")
     axes[0].legend(fontsize=8, loc="best")
     axes[1].set_xlabel("t (units of 1/ω0)")
-    _secondary_time(axes[0], ds)
-    fig.suptitle(f"{_title(ds)}: receiver displacements")
+    if not has_load:
+        _secondary_time(axes[0], ds)
+    fig.suptitle(f"{_title(ds)}: load and receiver displacements" if has_load
+                 else f"{_title(ds)}: receiver displacements")
     return fig
 
 

@@ -220,7 +220,14 @@ def write_dataset(ds: xr.Dataset, path) -> Path:
     """Write ``ds`` to netCDF at ``path`` atomically (temporary file in the same directory, then rename).
 
     Float variables get no ``_FillValue`` (nothing is missing) and attributes that netCDF cannot hold
-    (booleans, None) are converted to int / string.
+    (booleans, None) are converted to int / string. The values are written as they are (dimensionless,
+    with their ``si_scale`` attributes). Returns the path.
+
+    >>> import tempfile, pathlib
+    >>> ds = make_dataset(time=np.array([0.0, 1.0]), time_scale=1e-3, mn=np.array([[0, 0], [2, 0]]),
+    ...                   bonds=np.array([[0, 1]]), displacement=np.zeros((2, 2, 2)))
+    >>> write_dataset(ds, pathlib.Path(tempfile.mkdtemp()) / "runs" / "a.nc").name
+    'a.nc'
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -106,3 +106,40 @@ def test_a_log_file_gets_plain_lines(tmp_path, monkeypatch):
     assert lines[-2].startswith("c: t = 40/40 (100 %), 0 events,") and lines[-1].startswith("wrote ")
     assert len(lines) >= 5
     assert os.path.exists(d / "results" / "c.nc")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("quiet", [True, False])
+def test_every_command_on_a_fresh_copy_of_a_shipped_case(tmp_path, quiet):
+    # The paths of a script or batch job (quiet) and of a person at a log (normal, no terminal): a fresh copy
+    # of a shipped case, an empty far-field store, run from another working directory. Quiet success prints
+    # nothing at all; normal mode says what it wrote, with its progress as plain lines on stderr.
+    env = {**os.environ, "HEXBEM_CACHE_DIR": str(tmp_path / "store"), "HEXBEM_PROGRESS_EVERY": "0"}
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    q = ["--quiet"] if quiet else []
+    mine = tmp_path / "mine"
+
+    def hexbem_(*args):
+        proc = _hexbem([*args, *q], cwd=elsewhere, env=env)
+        assert proc.returncode == 0, (args, proc.stderr)
+        assert "Traceback" not in proc.stderr and "\x1b" not in proc.stderr and "\r" not in proc.stderr
+        if quiet:
+            assert proc.stdout == "" and proc.stderr == "", (args, proc.stdout, proc.stderr)
+        return proc
+
+    assert "a copy of the shipped case linear-N8" in hexbem_("copy", "linear-N8", mine).stdout or quiet
+    proc = _hexbem(["info", mine], cwd=elsewhere, env=env)            # info has no --quiet: it is its output
+    assert proc.returncode == 0 and "near field      N = 8: 117 particles" in proc.stdout
+    hexbem_("plot-lattice", mine)
+    proc = hexbem_("kernel", mine)
+    assert quiet or ("damped oscillators" in proc.stdout and "modal fit N = 8: eigen-solve = 4/4" in proc.stderr)
+    proc = hexbem_("run", mine, "--t-end", "20")
+    assert quiet or proc.stdout.startswith(f"wrote {mine / 'results' / 'mine.nc'}: t = 0..20")
+    results = mine / "results" / "mine.nc"
+    hexbem_("plot", results)
+    hexbem_("animate", results, "--out", mine / "movie.gif", "--frames", "20")
+    assert sorted(p.name for p in mine.iterdir()) == ["case.toml", "lattice.png", "movie.gif", "results"]
+    assert len(list((mine / "results" / "mine-plots").glob("*.png"))) >= 4
+    assert not list(elsewhere.iterdir())
+    assert len(list((tmp_path / "store").rglob("*.nc"))) == 1        # one fit, shared by kernel and run
