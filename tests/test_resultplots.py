@@ -253,8 +253,12 @@ def test_receivers_from_the_receiver_dimension_or_the_particles(ds):
     assert [label for label, _ in rp.receiver_histories(plain)] == ["(0, 0)", "(2, 2)"]
     assert [label for label, _ in rp.receiver_histories(plain.assign_attrs(case_toml=""))] == ["(0, 0)"]
     fig = rp.receiver_figure(plain)
+    # The load on top (the file records it), then the displacements with the receivers' legend.
     assert [t.get_text() for t in fig.axes[0].get_legend().get_texts()] == [
+        "load acting", "load at (0, 0), direction (0, 1)"]
+    assert [t.get_text() for t in fig.axes[1].get_legend().get_texts()] == [
         "load acting", "particle (0, 0)", "particle (2, 2)"]
+    np.testing.assert_allclose(fig.axes[0].get_lines()[0].get_ydata(), ds.load_force.values[:, 0])
 
 
 def test_secondary_axes_are_in_milliseconds_and_millimetres(ds):
@@ -310,7 +314,7 @@ def test_files_without_the_fields_still_get_the_figures_they_can(ds, tmp_path, f
     assert [p.name for p in files] == ["lean-receivers.png", "lean-energy.png", "lean-events.png"]
     assert files.notes == ["skipped the deformed-lattice figures: the file has no displacement of every particle "
                            "([output] variables left it out)"]
-    legend = fast_save["lean-receivers.png"].axes[0].get_legend()
+    legend = fast_save["lean-receivers.png"].axes[1].get_legend()   # axes[0]: the load
     assert [t.get_text() for t in legend.get_texts()][1:] == ["particle (0, 0)", "particle (2, 2)"]
     # Without the states the lattice is drawn all in the stick colour and the title says why.
     stateless = ds.drop_vars("state")
