@@ -623,13 +623,21 @@ def default_receivers(N: int, load_particle=(0, 0)) -> tuple[tuple[int, int], ..
     return (load,) if far == load else (load, far)
 
 
-def _checked(data: dict, directory: Path, origin: str, text: str | None = None) -> Case:
-    case = parse_case(data, directory, origin)
-    # Errors that need the built lattice (weak clusters at Γ, perturbations that invert a triangle).
+def lattice_error(case: Case) -> str | None:
+    """Why the case's lattice cannot be built (a weak cluster at Γ, a perturbation that inverts a triangle or
+    shortens a bond too much), as one line, or None when it can."""
     try:
         case.build_lattice()
     except (ValueError, KeyError) as exc:
-        raise CaseError(f"{origin}: [lattice]/[nonlinearity] {exc}") from None
+        return f"[lattice]/[nonlinearity] {exc.args[0] if isinstance(exc, KeyError) else exc}"
+    return None
+
+
+def _checked(data: dict, directory: Path, origin: str, text: str | None = None) -> Case:
+    case = parse_case(data, directory, origin)
+    error = lattice_error(case)   # errors that need the built lattice
+    if error:
+        raise CaseError(f"{origin}: {error}")
     return dataclasses.replace(case, text=text)
 
 

@@ -114,6 +114,63 @@ def _copy(args) -> int:
     return 0
 
 
+def _sweep(args) -> int:
+    from .engine import Engine, EngineUnavailable
+    from .progress import Reporter
+    from .results import write_dataset
+    from .sweep import load_sweep, variants
+    from .sweepfigures import sweep_figures
+    from .sweepsummary import build_summary
+
+    if args.workers is not None and args.workers < 1:
+        raise CaseError(f"--workers must be >= 1, got {args.workers}")
+    case, spec = load_sweep(args.case, args.file)
+    todo = variants(case, spec)           # every variant validated before anything runs
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        print("hexbem: error: hexbem sweep runs on Dask: pip install 'hexbem[sweep]' (dask, distributed)",
+              file=sys.stderr)
+        return 2
+    out = case.directory / "sweeps" / spec.name
+    mode = choose_mode(args.quiet)
+    bar = Reporter(f"sweep {spec.name}", len(todo), "variant", mode)
+    engine = Engine(out / "runs", store=case.directory / "kernels", workers=args.workers, scheduler=args.scheduler,
+                    progress=lambda done, total, note: bar.update(done, note))
+    try:
+        engine.prepare(todo)
+        with engine:
+            records = engine.run(todo)
+    except EngineUnavailable as exc:
+        bar.close()
+        print(f"hexbem: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        bar.close()
+        finished = len(todo) - len(engine.pending(todo))
+        print(f"hexbem: sweep interrupted: {finished} of {len(todo)} variants are complete in {out / 'runs'}; "
+              "run the same command again to go on", file=sys.stderr)
+        return 130
+    bar.close()
+    names = [engine.name(v) for v in todo]
+    summary = build_summary(spec, todo, out / "runs", names,
+                            attrs={"case": case.name, "far_fields_computed": engine.far_fields_computed})
+    write_dataset(summary, out / "summary.nc")
+    first = next((r for r, rec in zip(names, records) if rec.status == "ok"), None)
+    from .results import read_dataset
+
+    figures = sweep_figures(summary, out / "figures", read_dataset(out / "runs" / f"{first}.nc") if first else None)
+    failed = [r for r in records if r.status != "ok"]
+    for r in failed:
+        print(f"hexbem: variant {r.label} failed: {r.reason}", file=sys.stderr)
+    if not args.quiet:
+        reused = sum(r.reused for r in records)
+        print(f"wrote {out / 'summary.nc'}: {len(records)} variants ({len(records) - len(failed)} ok, {len(failed)} "
+              f"failed, {reused} reused from disk), far fields computed {engine.far_fields_computed}, "
+              f"{len(figures)} figures in {out / 'figures'}")
+    return 1 if failed else 0
+
+
 def _lock_summary(nl) -> str:
     """One line on the lock rule of a case's nonlinearity section."""
     if nl.lock == "rigid":
@@ -263,8 +320,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--t-end", type=float, help="end time, dimensionless (default: the case's time.end)")
     p.add_argument("--quiet", action="store_true", help="no progress bar or summary (warnings are still printed)")
     p.set_defaults(func=_run)
+    p = sub.add_parser("sweep", help="run every variant of CASE/sweep.toml on Dask and write "
+                                     "CASE/sweeps/NAME/ (runs, summary.nc, figures)")
+    p.add_argument("case", help="case directory holding case.toml and sweep.toml")
+    p.add_argument("--file", help="the sweep file (default: CASE/sweep.toml)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler, e.g. tcp://host:8786 "
+                                                          "(default: a local cluster)")
+    p.add_argument("--workers", type=int, help="local worker processes, one thread each (default: the cores)")
+    p.add_argument("--quiet", action="store_true", help="no progress or summary (failures are still printed)")
+    p.set_defaults(func=_sweep)
     from .animation import add_animate_parser
-    from .report import add_validate_parser
+    from .validate import add_validate_parser
     from .resultplots import add_plot_parser
 
     add_plot_parser(sub)

@@ -92,9 +92,10 @@ def build_dae(case, N_total: int | None = None, kernel=None):
     return dae, lat, np.flatnonzero(inside_p), np.flatnonzero(inside)
 
 
-def far_field_kernel(case, t_end: float | None = None, progress=None):
+def far_field_kernel(case, t_end: float | None = None, progress=None, store=None):
     """The far field of a ``bem`` case: a sampled kernel on [0, t_end] (``kernel = "direct"``), or its modal
-    representation (``kernel = "recursive"``, a :class:`~hexbem.convolution.ModalConvolution`)."""
+    representation (``kernel = "recursive"``, a :class:`~hexbem.convolution.ModalConvolution`). The half-plane's
+    come from the far-field store ``store`` (default: :func:`hexbem.cache.store_root`)."""
     b = case.boundary
     t_end = case.time.end if t_end is None else t_end
     zeta = case.medium.damping_ratio
@@ -109,16 +110,17 @@ def far_field_kernel(case, t_end: float | None = None, progress=None):
         # measure, hexbem.modal), accurate on the window (0, t_end]; fitted once per case and reused.
         from .modal import modal_fit_for_case
 
-        return modal_fit_for_case(case, t_end=t_end, progress=progress).convolution()
+        return modal_fit_for_case(case, t_end=t_end, progress=progress, store=store).convolution()
     from .kernel import kernel_for_case
 
-    return kernel_for_case(case, progress=progress, t_end=t_end).kernel
+    return kernel_for_case(case, progress=progress, t_end=t_end, store=store).kernel
 
 
-def simulate(case, t_end: float | None = None, progress=None, kernel_progress=None):
-    """Run a case; returns ``(dataset, history)``. The dataset is marked ``complete = 0`` if the run stopped early."""
+def simulate(case, t_end: float | None = None, progress=None, kernel_progress=None, store=None):
+    """Run a case; returns ``(dataset, history)``. The dataset is marked ``complete = 0`` if the run stopped early.
+    ``store`` is the far-field store (default: :func:`hexbem.cache.store_root`)."""
     t_end = case.time.end if t_end is None else t_end
-    kernel = far_field_kernel(case, t_end, kernel_progress) if case.boundary.kind == "bem" else None
+    kernel = far_field_kernel(case, t_end, kernel_progress, store) if case.boundary.kind == "bem" else None
     if hasattr(kernel_progress, "close"):   # the far field is done: end its display before the run's starts
         kernel_progress.close()
     dae, lat, particles, elements = build_dae(case, kernel=kernel)

@@ -139,7 +139,13 @@ def test_every_command_on_a_fresh_copy_of_a_shipped_case(tmp_path, quiet):
     results = mine / "results" / "mine.nc"
     hexbem_("plot", results)
     hexbem_("animate", results, "--out", mine / "movie.gif", "--frames", "20")
-    assert sorted(p.name for p in mine.iterdir()) == ["case.toml", "lattice.png", "movie.gif", "results"]
+    # A sweep of the copy (two amplitudes, short): its far field goes to the case's own store, mine/kernels.
+    (mine / "sweep.toml").write_text('[sweep]\nname = "amp"\nt_end = 8.0\n[vary]\n"load.amplitude" = [1e6, 2e6]\n')
+    proc = hexbem_("sweep", mine, "--workers", "1")
+    assert quiet or "2 variants (2 ok, 0 failed, 0 reused from disk), far fields computed 1" in proc.stdout
+    assert (mine / "sweeps" / "amp" / "summary.nc").exists()
+    assert sorted(p.name for p in mine.iterdir()) == ["case.toml", "kernels", "lattice.png", "movie.gif", "results",
+                                                      "sweep.toml", "sweeps"]
     assert len(list((mine / "results" / "mine-plots").glob("*.png"))) >= 4
     assert not list(elsewhere.iterdir())
     assert len(list((tmp_path / "store").rglob("*.nc"))) == 1        # one fit, shared by kernel and run

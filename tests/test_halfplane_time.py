@@ -17,7 +17,7 @@ import pytest
 
 from hexbem.case import load_case
 from hexbem.halfplane import time_response
-from hexbem.report import REFLECTION_SPEED, reflection_time
+from hexbem.metrics import REFLECTION_SPEED, reflection_time
 from hexbem.simulation import simulate
 
 CASE = Path(__file__).resolve().parents[1] / "cases" / "linear-N8"
@@ -71,7 +71,7 @@ def test_recursive_equals_direct(runs):
 
 def test_bem_against_fixed_lattice_before_its_reflection(runs):
     # The fixed-edge lattice is the half-plane until the first reflection from its edge arrives
-    # (mirror-image path at 1.2 ℓω0, see hexbem.report.REFLECTION_SPEED; for N = 20 after t = 24 at both
+    # (mirror-image path at 1.2 ℓω0, see hexbem.metrics.REFLECTION_SPEED; for N = 20 after t = 24 at both
     # receivers, so the whole run is compared). Measured 4.9e-7 (0,0), 1.4e-6 (8,4).
     t = runs["direct"].time.values[1:]
     for r in RECEIVERS:

@@ -15,12 +15,21 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import hexbem.runner
 from hexbem import figures as F
-from hexbem import report as R
 from hexbem import simulation as sim
+from hexbem import validate as V
+from hexbem.codeversion import RUN_CODE, _closure, code_version, run_hash
 from hexbem.lattice import build_lattice
+from hexbem.metrics import (REFLECTION_SPEED, compare_runs, event_counts, event_kinds, max_relative_difference,
+                            receiver_series, reflection_time, relative_l2)
+from hexbem.plan import Plan, RunSpec, boundary_overrides, combine, drop_unchanged, full_plan, size_overrides
 from hexbem.plots import save_figure
+from hexbem.report import PAPER_EVENTS, _recommend, permanent_displacement_table, validity_table
 from hexbem.results import make_dataset, read_dataset, write_dataset
+from hexbem.runner import Runner
+from hexbem.shipped import cases_root, shipped_case_path, shipped_cases
+from hexbem.tomltext import dump_toml
 from hexbem.units import WAVE_SPEED_P, Medium
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
@@ -34,7 +43,7 @@ def test_event_counts_by_transition():
     frm = [0, 1, 0, 2, 1, 2, 0]
     to = [1, 0, 2, 0, 2, 1, 2]
     el = [4, 4, 7, 7, 9, 9, 7]
-    c = R.event_counts(frm, to, el)
+    c = event_counts(frm, to, el)
     assert c == {"elements": 3, "events": 7, "stick_slip": 1, "slip_stick": 1, "into_lock": 3, "lock_stick": 1,
                  "other": 1}
 
@@ -44,13 +53,13 @@ def test_event_counts_paper_shape():
     frm = [0] * 19 + [2] * 19 + [0] * 6 + [1] * 6
     to = [2] * 19 + [0] * 19 + [1] * 6 + [0] * 6
     el = list(range(18)) + [0] + list(range(18)) + [0] + [1, 2, 3, 4, 5, 6] * 2
-    c = R.event_counts(frm, to, el)
-    assert {k: c[k] for k in R.PAPER_EVENTS} == R.PAPER_EVENTS
+    c = event_counts(frm, to, el)
+    assert {k: c[k] for k in PAPER_EVENTS} == PAPER_EVENTS
     assert c["other"] == 0
 
 
 def test_event_kinds():
-    kinds = R.event_kinds(5, [0, 1, 1, 3, 3], [1, 2, 0, 1, 2])
+    kinds = event_kinds(5, [0, 1, 1, 3, 3], [1, 2, 0, 1, 2])
     assert kinds.tolist() == [1, 2, 0, 3, 0]
 
 
@@ -69,7 +78,7 @@ def test_validity_table_one_row_per_run():
     bad = run(energy_balance_residual=3e-3, **{**geometry, "min_area_ratio": -0.4, "inverted_triangles": 1},
               energy_warning="energy-balance residual 3.00e-03 ...", interpenetration_warning="1 triangle inverted ...")
     old = make_dataset(**base, attrs={"energy_balance_residual": 1e-7})
-    lines = R.validity_table([("good", good), ("bad", bad), ("old", old)])
+    lines = validity_table([("good", good), ("bad", bad), ("old", old)])
     assert lines[0].startswith("| run | energy-balance residual | tolerance | min area ratio")
     assert len(lines) == 2 + 3 and all(line.count("|") == 8 for line in lines)
     assert lines[2] == ("| good | 2.00e-09 | 0.0001 | 0.95 ((0,0), (2,0), (1,1); t = 1) | 0.97 ((0,0)-(1,1); t = 0.5) | "
@@ -95,8 +104,8 @@ def test_permanent_displacement_table_follows_the_sign():
     # whose last sample happens to be negative; a spacing of 0.25 m makes 1 ℓ = 250 mm.
     up, down = _loaded_run(-0.12), _loaded_run(+0.14, ux=-0.02)
     wobbly = _loaded_run(0.0, oscillation=0.05, t=np.linspace(0.0, 22.2, 223))  # ends at 0.05 sin(2π·5.55) < 0
-    lines = R.permanent_displacement_table([("up", 8, 1.0, up, (0, 0)), ("down", 12, 2.0, down, (0, 0)),
-                                            ("wobbly", 8, 1.0, wobbly, (0, 0))], 0.25)
+    lines = permanent_displacement_table([("up", 8, 1.0, up, (0, 0)), ("down", 12, 2.0, down, (0, 0)),
+                                          ("wobbly", 8, 1.0, wobbly, (0, 0))], 0.25)
     assert lines[0].startswith("| run | N | F̂ (MN) | final u_x (ℓ) | final u_x (mm) | final u_z (ℓ)")
     assert len(lines) == 2 + 3 and all(line.count("|") == 13 for line in lines)
     rows = [[c.strip() for c in line.split("|")[1:-1]] for line in lines[2:]]
@@ -122,31 +131,31 @@ def test_permanent_displacement_table_follows_the_sign():
     assert float(wobbly_row[col["mean u_z, last 10 % (ℓ)"]]) > 0
     assert wobbly_row[col["direction"]] == "up" and wobbly_row[col["agrees"]].startswith("unclear")
     # A spacing of 0.2 m gives 200 mm per ℓ.
-    row = R.permanent_displacement_table([("up", 8, 1.0, up, (0, 0))], 0.2)[-1]
+    row = permanent_displacement_table([("up", 8, 1.0, up, (0, 0))], 0.2)[-1]
     assert "| -0.12 | -24 |" in row
     with pytest.raises(KeyError):
-        R.permanent_displacement_table([("up", 8, 1.0, up, (8, 4))], 0.2)
+        permanent_displacement_table([("up", 8, 1.0, up, (8, 4))], 0.2)
 
 
 def test_relative_l2_and_max_difference():
     rng = np.random.default_rng(1)
     b = rng.normal(size=(50, 2))
-    assert R.relative_l2(b * (1 + 1e-6), b) == pytest.approx(1e-6, rel=1e-6)
+    assert relative_l2(b * (1 + 1e-6), b) == pytest.approx(1e-6, rel=1e-6)
     a = b.copy()
     a[3, 0] = np.nan                       # NaN rows are left out, not propagated
-    assert R.relative_l2(a, b) == pytest.approx(0.0, abs=1e-15)
+    assert relative_l2(a, b) == pytest.approx(0.0, abs=1e-15)
     z = np.exp(1j * np.linspace(0, 3, 20))
-    assert R.max_relative_difference(z + 1e-12, z) == pytest.approx(1e-12, rel=1e-6)
+    assert max_relative_difference(z + 1e-12, z) == pytest.approx(1e-12, rel=1e-6)
 
 
 def test_reflection_time_bottom_edge():
     # Source = receiver = origin: the bottom edge at depth N√3/2 is nearest (the slopes are N√3 away).
     for N in (6, 16, 45):
-        assert R.reflection_time((0, 0), (0, 0), N) == pytest.approx(N * math.sqrt(3) / (WAVE_SPEED_P * 1.05))
+        assert reflection_time((0, 0), (0, 0), N) == pytest.approx(N * math.sqrt(3) / (WAVE_SPEED_P * 1.05))
     # The report's conservative windows: the same path at REFLECTION_SPEED, no margin.
-    assert R.reflection_time((0, 0), (0, 0), 16, 0.0, R.REFLECTION_SPEED) == pytest.approx(16 * math.sqrt(3) / 1.2)
+    assert reflection_time((0, 0), (0, 0), 16, 0.0, REFLECTION_SPEED) == pytest.approx(16 * math.sqrt(3) / 1.2)
     # Off-axis receivers hear the reflection earlier.
-    assert R.reflection_time((0, 0), (8, 4), 40) < R.reflection_time((0, 0), (0, 0), 40)
+    assert reflection_time((0, 0), (8, 4), 40) < reflection_time((0, 0), (0, 0), 40)
 
 
 def _ds(t, u_fn, mn=((0, 0), (2, 0), (1, 1)), energies=True):
@@ -169,54 +178,54 @@ def test_compare_runs_on_common_window():
     ref = _ds(t, lambda t, k: np.stack([np.sin(t + k), np.cos(t)], axis=1))
     # Equal up to t = 10, then different: the windowed comparison sees no difference.
     other = _ds(t, lambda t, k: np.stack([np.sin(t + k) + (t > 10) * 0.1, np.cos(t)], axis=1))
-    full = R.compare_runs(other, ref, [(0, 0), (1, 1)])
-    win = R.compare_runs(other, ref, [(0, 0), (1, 1)], t_max=10.0)
+    full = compare_runs(other, ref, [(0, 0), (1, 1)])
+    win = compare_runs(other, ref, [(0, 0), (1, 1)], t_max=10.0)
     assert full[(0, 0)][0] > 1e-2
     assert win[(0, 0)][0] == 0.0 and win[(0, 0)][1] == pytest.approx(9.9)
     # Grids that only partly overlap compare on the common times.
     short = _ds(t[:51], lambda t, k: np.stack([np.sin(t + k), np.cos(t)], axis=1))
-    c = R.compare_runs(short, ref, [(2, 0)])
+    c = compare_runs(short, ref, [(2, 0)])
     assert c[(2, 0)] == (0.0, pytest.approx(5.0))
     with pytest.raises(KeyError):
-        R.receiver_series(ref, (8, 4))
+        receiver_series(ref, (8, 4))
 
 
 def test_toml_roundtrip_of_shipped_cases():
     for path in sorted(CASES.glob("*/case.toml")):
         data = tomllib.loads(path.read_text())
-        assert tomllib.loads(R.dump_toml(data, "header\nline")) == data, path
+        assert tomllib.loads(dump_toml(data, "header\nline")) == data, path
 
 
 def test_full_plan_uses_shipped_cases_unchanged():
     # With the half-plane far field and t = 100 the full plan's overrides all equal the shipped values but
     # one: the report pins kernel = "direct" (its convergence study sweeps the sampled kernel), while the
     # shipped cases use the recursive default. Nothing else of a shipped case is changed.
-    plan = R.full_plan()
+    plan = full_plan()
     for (size, _), source in plan.nonlinear_cases.items():
         data = tomllib.loads((CASES / source / "case.toml").read_text())
         N = plan.N_small if size == "small" else plan.N_large
-        o = R._deep(R._size_overrides(plan, data, N, plan.t_end), plan.nonlinear_overrides,
-                    R._boundary_overrides("half-plane", plan.fixed_N_nonlinear))
-        assert R._minimal(o, data) == {"boundary": {"kernel": "direct"}}, source
+        o = combine(size_overrides(plan, data, N, plan.t_end), plan.nonlinear_overrides,
+                    boundary_overrides("half-plane", plan.fixed_N_nonlinear))
+        assert drop_unchanged(o, data) == {"boundary": {"kernel": "direct"}}, source
 
 
 def test_run_hash_depends_on_text_time_and_code():
-    h = R.run_hash("a = 1\n", 10.0, "src-x")
-    assert h == R.run_hash("a = 1\n", 10.0, "src-x")
-    assert h != R.run_hash("a = 2\n", 10.0, "src-x")
-    assert h != R.run_hash("a = 1\n", 11.0, "src-x")
-    assert h != R.run_hash("a = 1\n", 10.0, "src-y")
-    assert R.code_version().startswith("src-")
+    h = run_hash("a = 1\n", 10.0, "src-x")
+    assert h == run_hash("a = 1\n", 10.0, "src-x")
+    assert h != run_hash("a = 2\n", 10.0, "src-x")
+    assert h != run_hash("a = 1\n", 11.0, "src-x")
+    assert h != run_hash("a = 1\n", 10.0, "src-y")
+    assert code_version().startswith("src-")
     # Runs depend on the solver and the model, not on the report's own modules.
-    closure = R._closure(R.RUN_CODE)
+    closure = _closure(RUN_CODE)
     assert {"solver", "model", "rheology", "convolution", "lattice", "loads", "units"} <= closure
-    assert not {"report", "figures"} & closure
+    assert not {"report", "validate", "plan", "runner", "references", "metrics", "codeversion", "figures"} & closure
 
 
 def test_recommendation_takes_loosest_monotone_value():
-    assert R._recommend([1e-5, 1e-6, 1e-7], [3e-4, 2e-6, 1e-7], 1e-5) == 1e-6
-    assert R._recommend([0.2, 0.1, 0.05], [1e-5, 2e-4, 1e-6], 1e-4) == 0.05   # 0.2 is past a failing 0.1
-    assert R._recommend([1e-5], [1.0], 1e-5) is None
+    assert _recommend([1e-5, 1e-6, 1e-7], [3e-4, 2e-6, 1e-7], 1e-5) == 1e-6
+    assert _recommend([0.2, 0.1, 0.05], [1e-5, 2e-4, 1e-6], 1e-4) == 0.05   # 0.2 is past a failing 0.1
+    assert _recommend([1e-5], [1.0], 1e-5) is None
 
 
 # --- figures --------------------------------------------------------------------------------------
@@ -443,12 +452,12 @@ def test_magnification_is_one_two_five():
 
 # --- the report end to end -------------------------------------------------------------------------
 
-def _tiny_plan() -> R.Plan:
-    return R.Plan(mode="test", t_end=2.0, N_small=2, N_large=3, fixed_N=6, fixed_N_nonlinear=6,
-                  receivers=((0, 0), (1, 1)), n_omega=3, omega=(0.3, 2.0), far_field="finite",
-                  nonlinear_overrides={"lattice": {"match_N": 2}, "nonlinearity": {"weak_clusters": []}},
-                  tolerances=((1e-8, 1e-12),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=(),
-                  confined=("1 MN",))
+def _tiny_plan() -> Plan:
+    return Plan(mode="test", t_end=2.0, N_small=2, N_large=3, fixed_N=6, fixed_N_nonlinear=6,
+                receivers=((0, 0), (1, 1)), n_omega=3, omega=(0.3, 2.0), far_field="finite",
+                nonlinear_overrides={"lattice": {"match_N": 2}, "nonlinearity": {"weak_clusters": []}},
+                tolerances=((1e-8, 1e-12),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=(),
+                confined=("1 MN",), realisations=2)
 
 
 def _stub_figures(monkeypatch, dpi=None, record=None):
@@ -470,6 +479,25 @@ def _stub_figures(monkeypatch, dpi=None, record=None):
     monkeypatch.setattr(hexbem.plots, "save_figure", save)
 
 
+def _check_realisations(text, out):
+    """The section's table against the summary (which counts events by its own path, per transition)."""
+    section = text.split("## Realisations", 1)[1].split("\n## ", 1)[0]
+    summary = read_dataset(out / "realisations" / "summary.nc")
+    assert summary.sizes["variant"] == 4
+    ok = summary.status.values == "ok"
+    for amp in (1, 2):
+        member = ok & (summary["load.amplitude"].values == amp * 1e6)
+        events = summary.event_count.values[member].sum(axis=1)
+        row = next(line for line in section.splitlines() if line.startswith(f"| {amp} | events |"))
+        cells = [c.strip() for c in row.split("|")]
+        assert cells[3] == "50"                               # the paper's count beside it
+        assert cells[5].startswith(f"{np.median(events):.3g} ["), (row, events)
+        assert cells[7] == str(int(member.sum()))
+        assert f"| {amp} | final u_z(0, 0) / ℓ (+: into the medium) |" in section
+    assert (out / "realisations" / "events.png").read_bytes()[:4] == b"\x89PNG"
+    assert "](realisations/events.png)" in section
+
+
 @pytest.fixture
 def counted(monkeypatch):
     calls = []
@@ -487,7 +515,7 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     out = tmp_path / "report"
     figures = {}
     _stub_figures(monkeypatch, dpi=30, record=figures)
-    readme = R.validate(out=out, plan=_tiny_plan(), progress=False)
+    readme = V.validate(out=out, plan=_tiny_plan(), progress=False)
     text = readme.read_text()
     first = len(counted)
     _check_figures_plot_the_runs(figures, out / "runs")
@@ -496,7 +524,10 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     # system) and the run without drift feedback (stabilization 0); the convergence points at the default
     # settings are the linear bem run itself and are not run again. The confined pair at 1 MN adds N = 3 confined
     # (direct), and N = 2 and N = 3 confined (recursive); its N = 2 direct run is the nonlinear bem run, reused.
-    assert first == 14, counted
+    # The realisations: the shipped sweep's first 2 seeds at 1 and 2 MN (4 runs of the sweep's case).
+    assert first == 14 + 4, counted
+    assert counted.count("nonlinear-N8-2MN") == 4
+    _check_realisations(text, out)
     assert "nonlinear-N3-1MN-confined-bem" in counted and "nonlinear-N2-1MN-bem" in counted
     # Confined to N = 2, the N = 3 model is the N = 2 model's system (same finite far field): they agree to
     # the solver's tolerance (rtol 1e-8 on a 2-time-unit run), far inside the 1e-3 target.
@@ -523,24 +554,38 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
 
     # Second call: everything up to date, nothing simulated (figures are still drawn; stub the PNG writing).
     _stub_figures(monkeypatch)
-    R.validate(out=out, plan=_tiny_plan(), progress=False)
+    V.validate(out=out, plan=_tiny_plan(), progress=False)
     assert len(counted) == first
 
     # A stale hash in one results file triggers exactly that run again.
     path = out / "runs" / "nonlinear-N3-2MN-bem.nc"
     ds = read_dataset(path)
-    ds.attrs["validate_hash"] = "stale"
+    ds.attrs["variant"] = "stale"
     write_dataset(ds, path)
-    R.validate(out=out, plan=_tiny_plan(), progress=False)
+    V.validate(out=out, plan=_tiny_plan(), progress=False)
     assert counted[first:] == ["nonlinear-N3-2MN-bem"]
-    assert read_dataset(path).attrs["validate_hash"] != "stale"
+    assert read_dataset(path).attrs["variant"] != "stale"
 
     # The reproduce commands work on the cached results.
     a, b = out / "runs" / "nonlinear-N2-1MN-bem.nc", out / "runs" / "nonlinear-N3-1MN-bem.nc"
-    assert R.main(["compare", str(a), str(b), "--receivers", "0,0", "1,1"]) == 0
-    assert R.main(["summary", str(a)]) == 0
+    assert V.main(["compare", str(a), str(b), "--receivers", "0,0", "1,1"]) == 0
+    assert V.main(["summary", str(a)]) == 0
     printed = capsys.readouterr().out
     assert "(0,0): rel. L2 =" in printed and "energy-balance residual" in printed
+
+    # The same report on a local Dask cluster of two workers (hexbem validate --workers 2): every run is
+    # simulated again, in the workers, and gives the serial run's results bit for bit (the same code on the
+    # same input; only where it runs differs).
+    par = tmp_path / "parallel"
+    V.validate(out=par, plan=_tiny_plan(), progress=False, workers=2)
+    serial_runs = sorted(p.name for p in (out / "runs").glob("*.nc"))
+    assert sorted(p.name for p in (par / "runs").glob("*.nc")) == serial_runs
+    for name in serial_runs:
+        a, b = read_dataset(out / "runs" / name), read_dataset(par / "runs" / name)
+        assert a.attrs["variant"] == b.attrs["variant"], name
+        np.testing.assert_array_equal(a.receiver_displacement.values, b.receiver_displacement.values, err_msg=name)
+        np.testing.assert_array_equal(a.event_time.values, b.event_time.values, err_msg=name)
+    assert "## Realisations" in (par / "README.md").read_text()
 
 
 def _at(ds, particle):
@@ -586,26 +631,27 @@ def test_code_change_invalidates(tmp_path, counted, monkeypatch):
     _stub_figures(monkeypatch)
     plan = _tiny_plan()
     plan.convergence = False
+    plan.realisations = 0
     plan.n_omega = 2
     plan.nonlinear_cases = {k: v for k, v in plan.nonlinear_cases.items() if k[1] == "1 MN"}
-    R.validate(out=tmp_path, plan=plan, progress=False)
+    V.validate(out=tmp_path, plan=plan, progress=False)
     n = len(counted)
     # linear bem (direct and recursive) and fixed, nonlinear N = 2 and 3, nonlinear fixed, and the confined
     # pair's N = 3 (direct) and N = 2, N = 3 (recursive)
     assert n == 9
-    R.validate(out=tmp_path, plan=plan, progress=False)
+    V.validate(out=tmp_path, plan=plan, progress=False)
     assert len(counted) == n
-    monkeypatch.setattr(R, "code_version", lambda *roots: "src-changed")
-    R.validate(out=tmp_path, plan=plan, progress=False)
+    monkeypatch.setattr(hexbem.runner, "code_version", lambda *roots: "src-changed")
+    V.validate(out=tmp_path, plan=plan, progress=False)
     assert len(counted) == 2 * n
 
 
 def test_validate_parser():
     parser = argparse.ArgumentParser(prog="hexbem")
     sub = parser.add_subparsers(dest="command")
-    R.add_validate_parser(sub)
+    V.add_validate_parser(sub)
     args = parser.parse_args(["validate", "--quick"])
-    assert args.quick and args.out == "validation/report" and args.func is R.run_validate
+    assert args.quick and args.out == "validation/report" and args.func is V.run_validate
     assert not parser.parse_args(["validate"]).quick
 
 
@@ -619,9 +665,9 @@ def test_variants_share_the_far_field_store(tmp_path, monkeypatch, private_store
     monkeypatch.setattr(hm, "modal_fit", lambda *a, **k: calls.append(a) or real(*a, **k))
     tiny = {"lattice": {"N": 1}, "time": {"end": 1.0, "output_interval": 0.5}, "output": {"receivers": [[0, 0]]},
             "boundary": {"kind": "bem", "far_field": "half-plane", "kernel": "recursive"}}
-    runner = R.Runner(tmp_path / "runs", CASES, progress=False)
-    a = runner.run(R.RunSpec("a", "linear-N8", tiny))
-    b = runner.run(R.RunSpec("b", "linear-N8", {**tiny, "solver": {"rtol": 1e-7}}))
+    runner = Runner(tmp_path / "runs", CASES, progress=False)
+    a = runner.run(RunSpec("a", "linear-N8", tiny))
+    b = runner.run(RunSpec("b", "linear-N8", {**tiny, "solver": {"rtol": 1e-7}}))
     assert a.complete and b.complete and not b.reused and len(calls) == 1
     assert [p.parent.name for p in private_store.glob("*/*.nc")] == ["modal"]
     assert not (tmp_path / "runs" / "kernels").exists()
@@ -632,21 +678,21 @@ def test_shipped_cases_are_found_from_any_directory(tmp_path, monkeypatch):
     # hexbem validate's default cases directory does not depend on the working directory (and, installed
     # non-editable, is the package data; CI checks that install).
     monkeypatch.chdir(tmp_path)
-    names = R.shipped_cases()
+    names = shipped_cases()
     assert {"linear-N8", "nonlinear-N8-1MN", "nonlinear-N12-2MN"} <= set(names)
-    assert R.cases_root().is_absolute()
-    assert (R.shipped_case_path("linear-N8") / "case.toml").read_text() == (CASES / "linear-N8" / "case.toml").read_text()
+    assert cases_root().is_absolute()
+    assert (shipped_case_path("linear-N8") / "case.toml").read_text() == (CASES / "linear-N8" / "case.toml").read_text()
     with pytest.raises(KeyError, match="no shipped case 'nope'"):
-        R.shipped_case_path("nope")
-    runner = R.Runner(tmp_path / "runs", R.cases_root(), progress=False)
-    assert runner.source_data("linear-N8")[2] == R.shipped_case_path("linear-N8")
+        shipped_case_path("nope")
+    runner = Runner(tmp_path / "runs", cases_root(), progress=False)
+    assert runner.source_data("linear-N8")[2] == shipped_case_path("linear-N8")
 
 
 def test_validate_cli_quiet_prints_nothing(tmp_path, capsys, monkeypatch):
     # `hexbem validate --quick --quiet` from another working directory, nothing cached: the report is
     # written and nothing is printed; the exit status says whether a headline target was missed.
     _stub_figures(monkeypatch)
-    monkeypatch.setattr(R, "quick_plan", _tiny_plan)
+    monkeypatch.setattr(V, "quick_plan", _tiny_plan)
     elsewhere = tmp_path / "elsewhere"
     elsewhere.mkdir()
     monkeypatch.chdir(elsewhere)

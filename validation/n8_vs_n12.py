@@ -29,7 +29,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from hexbem.case import load_case  # noqa: E402
-from hexbem.report import receiver_series, relative_l2  # noqa: E402
+from hexbem.metrics import receiver_series, relative_l2  # noqa: E402
 from hexbem.simulation import simulate  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -31,7 +31,7 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from hexbem.case import load_case  # noqa: E402
-from hexbem.report import REFLECTION_SPEED, reflection_time as _reflection_time  # noqa: E402
+from hexbem.metrics import REFLECTION_SPEED, reflection_time as _reflection_time  # noqa: E402
 from hexbem.simulation import simulate  # noqa: E402
 
 

@@ -1,0 +1,95 @@
+"""Benchmark of sweeps: throughput on one and two Dask workers against a plain loop of `hexbem run`.
+
+    python validation/bench_sweep.py [--variants 8] [--t-end 30] [--case cases/nonlinear-N8-2MN]
+
+The variants are ``--variants`` seeds of the case (bem, recursive far field) to ``--t-end``. Each
+configuration starts from an empty far-field store, so the table also shows how often the far field was
+computed (target: once per sweep). Printed: variants per minute; the engine's overhead, i.e. the sweep's
+wall time minus the variants' own run time spread over the workers, per variant, relative to a
+variant's mean run time (target ≤ 2 %); and the speed-up of two workers over one (target ≥ 1.8).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from hexbem.engine import Engine  # noqa: E402
+from hexbem.sweep import parse_sweep, variants  # noqa: E402
+from hexbem.case import load_case  # noqa: E402
+
+
+def sweep_run(case, spec, workers: int, work: Path) -> dict:
+    store = work / f"store-{workers}"
+    engine = Engine(work / f"runs-{workers}", store=store, workers=workers)
+    todo = variants(case, spec)
+    start = time.perf_counter()
+    engine.prepare(todo)
+    fit = time.perf_counter() - start
+    records = engine.run(todo)
+    wall = time.perf_counter() - start
+    runs = sum(r.wall for r in records)
+    per_variant = runs / len(records)
+    overhead = (wall - fit - runs / workers) / len(records)
+    return {"config": f"hexbem sweep, {workers} worker{'s' if workers > 1 else ''}", "wall": wall, "fit": fit,
+            "per_minute": 60 * len(records) / wall, "run": per_variant, "overhead": overhead / per_variant,
+            "far_fields": engine.far_fields_computed, "ok": sum(r.status == "ok" for r in records)}
+
+
+def loop_run(case, spec, work: Path) -> dict:
+    env = {**os.environ, "HEXBEM_CACHE_DIR": str(work / "store-loop")}
+    start = time.perf_counter()
+    for k, v in enumerate(variants(case, spec)):
+        d = work / "loop" / f"v{k}"
+        v.write(d)
+        subprocess.run([sys.executable, "-m", "hexbem.cli", "run", str(d), "--t-end", str(v.end), "--quiet"],
+                       check=True, env=env)
+    wall = time.perf_counter() - start
+    n = spec.size
+    far_fields = len(list((work / "store-loop").rglob("*.nc")))
+    return {"config": "loop of hexbem run (1 process at a time)", "wall": wall, "fit": float("nan"),
+            "per_minute": 60 * n / wall, "run": float("nan"), "overhead": float("nan"), "far_fields": far_fields,
+            "ok": n}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--case", default=str(ROOT / "cases" / "nonlinear-N8-2MN"))
+    parser.add_argument("--variants", type=int, default=8)
+    parser.add_argument("--t-end", type=float, default=30.0)
+    args = parser.parse_args(argv)
+    case = load_case(args.case)
+    spec = parse_sweep({"sweep": {"t_end": args.t_end}, "vary": {"lattice.seed": {"start": 0, "stop": args.variants}}},
+                       "bench")
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(tmp)
+        rows = [sweep_run(case, spec, 1, work), sweep_run(case, spec, 2, work), loop_run(case, spec, work)]
+        shutil.rmtree(work, ignore_errors=True)
+    print(f"# hexbem sweep benchmark: {case.name}, {args.variants} seeds to t = {args.t_end:g}")
+    print(f"# machine: {platform.node()}, {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
+          f"Python {platform.python_version()}; load before {os.getloadavg()[0]:.2f}")
+    print(f"# command: python validation/bench_sweep.py --variants {args.variants} --t-end {args.t_end:g}")
+    print("| configuration | wall (s) | far-field fit (s) | variants / min | run per variant (s) | overhead / run | "
+          "far fields computed | ok |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+    for r in rows:
+        print(f"| {r['config']} | {r['wall']:.1f} | {r['fit']:.1f} | {r['per_minute']:.2f} | {r['run']:.2f} | "
+              f"{100 * r['overhead']:.1f} % | {r['far_fields']} | {r['ok']} |")
+    one, two = rows[0], rows[1]
+    print(f"\nspeed-up of 2 workers over 1 (variants per minute, fit included): {two['per_minute'] / one['per_minute']:.2f}"
+          f"; without the one-off fit: {(one['wall'] - one['fit']) / (two['wall'] - two['fit']):.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
