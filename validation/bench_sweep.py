@@ -69,13 +69,17 @@ def main(argv=None) -> int:
     parser.add_argument("--t-end", type=float, default=30.0)
     args = parser.parse_args(argv)
     case = load_case(args.case)
-    spec = parse_sweep({"sweep": {"t_end": args.t_end}, "vary": {"lattice.seed": {"start": 0, "stop": args.variants}}},
-                       "bench")
+    # The first --variants seeds whose lattice can be built (a seed that inverts a triangle would be a failed
+    # variant in the sweep and an error in the loop, and time nothing).
+    trial = parse_sweep({"vary": {"lattice.seed": {"start": 0, "stop": 10 * args.variants}}}, "bench")
+    seeds = [v.values["lattice.seed"] for v in variants(case, trial) if v.error is None]
+    spec = parse_sweep({"sweep": {"t_end": args.t_end}, "vary": {"lattice.seed": seeds[:args.variants]}}, "bench")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         rows = [sweep_run(case, spec, 1, work), sweep_run(case, spec, 2, work), loop_run(case, spec, work)]
         shutil.rmtree(work, ignore_errors=True)
-    print(f"# hexbem sweep benchmark: {case.name}, {args.variants} seeds to t = {args.t_end:g}")
+    print(f"# hexbem sweep benchmark: {case.name}, {args.variants} seeds to t = {args.t_end:g} "
+          f"(lattice.seed {', '.join(map(str, seeds[:args.variants]))})")
     print(f"# machine: {platform.node()}, {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
           f"Python {platform.python_version()}; load before {os.getloadavg()[0]:.2f}")
     print(f"# command: python validation/bench_sweep.py --variants {args.variants} --t-end {args.t_end:g}")
