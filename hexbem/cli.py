@@ -117,7 +117,7 @@ def _copy(args) -> int:
 def _sweep(args) -> int:
     from .engine import Engine, EngineUnavailable
     from .progress import Reporter
-    from .results import write_dataset
+    from .results import read_dataset, write_dataset
     from .sweep import load_sweep, variants
     from .sweepfigures import sweep_figures
     from .sweepsummary import build_summary
@@ -157,8 +157,6 @@ def _sweep(args) -> int:
                             attrs={"case": case.name, "far_fields_computed": engine.far_fields_computed})
     write_dataset(summary, out / "summary.nc")
     first = next((r for r, rec in zip(names, records) if rec.status == "ok"), None)
-    from .results import read_dataset
-
     figures = sweep_figures(summary, out / "figures", read_dataset(out / "runs" / f"{first}.nc") if first else None)
     failed = [r for r in records if r.status != "ok"]
     for r in failed:

@@ -34,9 +34,6 @@ from .atomic import write_text
 
 __all__ = ["Engine", "Job", "Record", "run_variant", "finished", "EngineUnavailable"]
 
-STATUSES = ("ok", "failed")
-
-
 class EngineUnavailable(RuntimeError):
     """The executor asked for cannot be used here (Dask is not installed, or the scheduler cannot be reached)."""
 

@@ -153,7 +153,7 @@ class Runner:
         """The results of ``spec``: from this session or an up-to-date results file if its run hash matches,
         else run by the engine (here, or submitted to Dask and pending; see :class:`RunResult`). An
         interrupted run raises ``KeyboardInterrupt`` once its partial results are written."""
-        case, directory, text, t_end = self.prepare(spec)
+        case, directory, _, t_end = self.prepare(spec)
         variant = Variant(case, t_end=t_end)
         key = self.engine.name(variant)
         path = self.runs_dir / f"{spec.name}.nc"
