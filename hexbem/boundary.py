@@ -50,34 +50,47 @@ import numpy as np
 
 from . import geometry as geo
 from . import greens as gr
-from .assembly import lattice_matrices, stiffness_matrix, mass_matrix
+from .assembly import lattice_matrices, mass_matrix, stiffness_matrix
 from .geometry import interface
 from .lattice import build_lattice
 
 __all__ = [
     "interface", "far_field_masses", "InterfaceSolution", "interface_solution",
-    "interface_greens", "reaction_greens", "stiffness", "compliance",
+    "interface_greens", "reaction_greens", "stiffness", "compliance", "layered_interface_solution",
     "stiffness0", "compliance0", "far_field_matrices",
 ]
 
 
 @lru_cache(maxsize=64)
-def _setup(N: int):
-    """Per-N constant data: the regular near field, index maps for gathering g_u, and Z_N's Γ rows."""
+def _setup(N: int, layering=None):
+    """Per-N constant data: the regular near field, index maps for gathering g_u, and Z_N's Γ rows.
+
+    With a :class:`~hexbem.layers.Layering`, ``K_GR``/``M_GR`` are lists with one entry per layer (the
+    near-field triangles of that layer's bands, by the triangle rule).
+    """
     lat = build_lattice(N)
-    M, _, K = lattice_matrices(lat, 0.0)
     gdofs = np.ravel(np.stack([2 * lat.gamma, 2 * lat.gamma + 1], axis=1))
-    K_G = K[gdofs].tocsc()
-    M_G = M[gdofs].tocsc()
+    if layering is None:
+        M, _, K = lattice_matrices(lat, 0.0)
+        parts_K, parts_M = [K], [M]
+    else:
+        layering.check_row(N, "the near field's bottom row (Γ)")
+        band = lat.mn[lat.triangles, 1].min(axis=1)
+        of = layering.band_layer(N)[band]
+        parts_K = [stiffness_matrix(lat.position, lat.triangles[of == k], n_particles=lat.n_particles)
+                   for k in range(len(layering.layers))]
+        parts_M = [mass_matrix(lat.triangles[of == k], lat.n_particles) for k in range(len(layering.layers))]
+    K_G = [K[gdofs].tocsc() for K in parts_K]
+    M_G = [M[gdofs].tocsc() for M in parts_M]
     # Near-field particles coupled to Γ by Z_N (Γ itself and the next layer in).
-    cols = np.unique(np.concatenate([K_G.nonzero()[1], M_G.nonzero()[1]]))
+    cols = np.unique(np.concatenate([A.nonzero()[1] for A in K_G + M_G]))
     parts = np.unique(cols // 2)
     # Γ particles first in canonical order, then the others: g_u[Γ, Γ] is the leading block.
     others = np.setdiff1d(parts, lat.gamma)
     recv = np.concatenate([lat.gamma, others])
     rdofs = np.ravel(np.stack([2 * recv, 2 * recv + 1], axis=1))
-    K_GR = K_G[:, rdofs].toarray()
-    M_GR = M_G[:, rdofs].toarray()
+    K_GR = [A[:, rdofs].toarray() for A in K_G]
+    M_GR = [A[:, rdofs].toarray() for A in M_G]
     mn = lat.mn
     p = (mn[:, 0] - mn[:, 1]) // 2
     n = mn[:, 1]
@@ -85,21 +98,28 @@ def _setup(N: int):
     dp = p[recv][:, None] - p[src][None, :]
     dps = np.arange(dp.min(), dp.max() + 1)
     return dict(lattice=lat, recv=recv, rrow=n[recv], srow=n[src], dpk=dp - dps[0], dps=dps,
-                K_GR=K_GR, M_GR=M_GR, J=len(src))
+                K_GR=K_GR[0] if layering is None else K_GR, M_GR=M_GR[0] if layering is None else M_GR,
+                J=len(src))
 
 
 def _check_N(N) -> int:
     return geo._check_dimension(N)
 
 
-def far_field_masses(N: int) -> np.ndarray:
+def far_field_masses(N: int, medium=None) -> np.ndarray:
     """Far-field masses M_F of the Γ particles, canonical order: 1/3 at (±2N, 0), 2/3 at the corners, 1/2 elsewhere.
 
-    s²β(s) → diag(M_F)⁻¹ (per dof) as s → ∞ (hexbem.conventions §4).
+    s²β(s) → diag(M_F)⁻¹ (per dof) as s → ∞ (hexbem.conventions §4). For a layered ``medium``
+    (:class:`hexbem.layers.Layering`) each far-field triangle weighs its layer's density ratio.
 
     >>> far_field_masses(2).round(4).tolist()
     [0.3333, 0.5, 0.6667, 0.5, 0.6667, 0.5, 0.3333]
     """
+    if medium is not None:
+        from .farfield import layered_far_field_patch
+
+        m, n = layered_far_field_patch(_check_N(N), N + 2, medium)[2:]
+        return m[:n:2].copy()
     return build_lattice(_check_N(N)).far_mass_gamma
 
 
@@ -117,14 +137,18 @@ class InterfaceSolution:
     error: float
 
 
-def _gamma_quantities(table: gr.FourierTable, setup, w):
-    """g_u0[Γ∪adjacent, Γ], g_R0, χ0 and β0 from one Fourier table."""
+def _gamma_quantities(table: gr.FourierTable, setup, w, coef=None):
+    """g_u0[Γ, Γ] and g_R0 from one Fourier table; for a layered medium (``coef``, see
+    :class:`hexbem.layers.BandCoefficients`) Z_N = Σ_k a_k K_k − m_k M_k over its layers."""
     J = setup["J"]
     # values[n_r, c(n_s), dp] with source column index = row (all rows are sources, in order).
     G = table.values[setup["rrow"][:, None], setup["srow"][None, :], setup["dpk"]]    # (R, J, 2, 2)
     R = G.shape[0]
     G = G.transpose(0, 2, 1, 3).reshape(2 * R, 2 * J)
-    Z = setup["K_GR"] - w * setup["M_GR"]
+    if coef is None:
+        Z = setup["K_GR"] - w * setup["M_GR"]
+    else:
+        Z = sum(a * K - m * M for a, m, K, M in zip(coef.a, coef.m, setup["K_GR"], setup["M_GR"]))
     g_u = G[: 2 * J]
     g_R = np.eye(2 * J) - Z @ G
     return g_u, g_R
@@ -140,19 +164,47 @@ def interface_solution(w, N: int, tol: float = 1e-12, target: str = "beta") -> I
     >>> sol.beta.shape, bool(sol.error < 1e-12)
     ((8, 8), True)
     """
-    if target not in ("beta", "chi", "g_u", "g_R"):
-        raise ValueError(f"target must be one of 'beta', 'chi', 'g_u', 'g_R', got {target!r}")
-    N = _check_N(N)
-    tol = gr.check_tol(tol)
+    N, tol = _check_N(N), gr.check_tol(tol)
     w = complex(w)
+    _check_target(target)
     # χ0, g_u0 and g_R0 are singular only on the band; β0 also at the Γ-localised modes just above it.
     gr.check_frequency_squared(w, w_max=gr.W_MAX_INTERFACE if target == "beta" else gr.W_MAX)
     setup = _setup(N)
-    levels = gr.TrapezoidLevels(w, N, range(N + 1), setup["dps"])
+    return _solve(gr.TrapezoidLevels(w, N, range(N + 1), setup["dps"]), setup, w, None, 1.0, N, tol, target)
+
+
+def layered_interface_solution(s, N: int, layering, tol: float = 1e-12, target: str = "beta") -> InterfaceSolution:
+    """g_u, g_R, χ and β of a layered medium (:class:`hexbem.layers.Layering`) at one s with Re s > 0.
+
+    Unlike :func:`interface_solution` these are the damped quantities at s (``w`` of the result holds s):
+    on the medium's "w" path the table is the undamped one at w and g_u is divided by 1 + 2ζ′s, on its
+    "s" path everything is computed at s (:meth:`~hexbem.layers.Layering.coefficients`). The near field's
+    Z_N takes each near-field triangle's layer, so near field plus far field is the layered medium.
+
+    >>> from hexbem.layers import Layer, Layering
+    >>> sol = layered_interface_solution(0.5, 1, Layering((Layer(4),), base="rigid"))
+    >>> sol.beta.shape, bool(sol.error < 1e-12)
+    ((8, 8), True)
+    """
+    N, tol = _check_N(N), gr.check_tol(tol)
+    _check_target(target)
+    setup = _setup(N, layering)
+    levels, factor = gr.layered_levels(s, layering, N, range(N + 1), setup["dps"])
+    return _solve(levels, setup, complex(s), layering.coefficients(s), factor, N, tol, target)
+
+
+def _check_target(target):
+    if target not in ("beta", "chi", "g_u", "g_R"):
+        raise ValueError(f"target must be one of 'beta', 'chi', 'g_u', 'g_R', got {target!r}")
+
+
+def _solve(levels, setup, w, coef, factor, N, tol, target) -> InterfaceSolution:
+    """Refine ``levels`` until ``target`` converges; g_u is the table's values divided by ``factor``."""
     cache = {}
 
     def quantity(table):
-        g_u, g_R = _gamma_quantities(table, setup, w)
+        g_u, g_R = _gamma_quantities(table, setup, w, coef)
+        g_u = g_u / factor
         chi = np.linalg.solve(g_u.T, g_R.T).T
         beta = np.linalg.solve(g_R.T, g_u.T).T
         cache[table.L] = (g_u, g_R, chi, beta)
@@ -194,25 +246,36 @@ def stiffness0(w, N: int, tol: float = 1e-12) -> np.ndarray:
     return _map_w(w, N, tol, "chi", "chi")
 
 
-def _map_s(s, N, zeta, tol, attr, target, power):
-    z = gr.check_zeta(zeta)
+def _map_s(s, N, zeta, tol, attr, target, power, medium=None):
+    layering, z = gr.check_medium(medium, zeta)
     s = np.asarray(s, dtype=complex)
+    if layering is not None:
+        J2 = 2 * (3 * _check_N(N) + 1)
+        out = np.empty(s.shape + (J2, J2), dtype=complex)
+        for idx in np.ndindex(s.shape):
+            out[idx] = getattr(layered_interface_solution(s[idx], N, layering, tol, target), attr)
+        return out
     w = gr.check_laplace_parameter(s, z, w_max=gr.W_MAX_INTERFACE if target == "beta" else gr.W_MAX)
     out = _map_w(w, N, tol, attr, target)
     return out * ((1.0 + 2.0 * z * s) ** power)[..., None, None]
 
 
-def stiffness(s, N: int, zeta: float = 0.2, tol: float = 1e-12) -> np.ndarray:
+def stiffness(s, N: int, zeta: float | None = None, tol: float = 1e-12, medium=None) -> np.ndarray:
     """Far-field dynamic stiffness χ(s) on Γ (Eq. 7): F = −χ u_Γ, shape s.shape + (2(3N+1), 2(3N+1)).
+
+    ``medium=None``: the half-plane with damping ratio ``zeta`` (default 0.2), as (1 + 2ζs)χ0(w). A
+    :class:`hexbem.layers.Layering` instead: the layered far field (Re s > 0, ``zeta`` left out), by
+    :func:`layered_interface_solution`. The same holds for :func:`compliance`, :func:`reaction_greens` and
+    :func:`interface_greens`.
 
     >>> chi = stiffness(np.array([1.0, 2.0 + 1.0j]), 1)
     >>> chi.shape
     (2, 8, 8)
     """
-    return _map_s(s, N, zeta, tol, "chi", "chi", 1)
+    return _map_s(s, N, zeta, tol, "chi", "chi", 1, medium)
 
 
-def compliance(s, N: int, zeta: float = 0.2, tol: float = 1e-12) -> np.ndarray:
+def compliance(s, N: int, zeta: float | None = None, tol: float = 1e-12, medium=None) -> np.ndarray:
     """Far-field dynamic compliance β(s) = χ(s)⁻¹ on Γ (Eq. 8): u_Γ = −β F, same layout as :func:`stiffness`.
 
     s²β(s) → diag(M_F)⁻¹ as s → ∞ (see :func:`far_field_masses`).
@@ -221,10 +284,10 @@ def compliance(s, N: int, zeta: float = 0.2, tol: float = 1e-12) -> np.ndarray:
     >>> (400 * np.diag(b).real).round(1).tolist()
     [2.9, 2.9, 1.5, 1.5, 1.5, 1.5, 2.9, 2.9]
     """
-    return _map_s(s, N, zeta, tol, "beta", "beta", -1)
+    return _map_s(s, N, zeta, tol, "beta", "beta", -1, medium)
 
 
-def reaction_greens(s, N: int, zeta: float = 0.2, tol: float = 1e-12) -> np.ndarray:
+def reaction_greens(s, N: int, zeta: float | None = None, tol: float = 1e-12, medium=None) -> np.ndarray:
     """Green's reactions g_R(s) on Γ (Eq. 4): far-field reaction at Γ dof i due to a unit load at Γ dof j.
 
     g_R(s) = R0(w) = I − Z_N[Γ, near] g_u0[near, Γ] (triangle rule); layout as :func:`stiffness`.
@@ -233,17 +296,17 @@ def reaction_greens(s, N: int, zeta: float = 0.2, tol: float = 1e-12) -> np.ndar
     >>> bool(np.allclose(gR, stiffness(1.0, 1) @ interface_greens(1.0, 1)))
     True
     """
-    return _map_s(s, N, zeta, tol, "g_R", "g_R", 0)
+    return _map_s(s, N, zeta, tol, "g_R", "g_R", 0, medium)
 
 
-def interface_greens(s, N: int, zeta: float = 0.2, tol: float = 1e-12) -> np.ndarray:
+def interface_greens(s, N: int, zeta: float | None = None, tol: float = 1e-12, medium=None) -> np.ndarray:
     """Green's displacements g_u(s) between Γ particles (Eq. 3), [receiver dof, source dof]; layout as :func:`stiffness`.
 
     >>> g = interface_greens(1.0, 1)
     >>> bool(np.allclose(g, g.T))
     True
     """
-    return _map_s(s, N, zeta, tol, "g_u", "g_u", -1)
+    return _map_s(s, N, zeta, tol, "g_u", "g_u", -1, medium)
 
 
 # ---------------------------------------------------------------------------------------------

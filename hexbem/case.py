@@ -3,7 +3,11 @@
 A case is a directory holding ``case.toml``. Its sections (every key is
 optional and has the default shown in :func:`reference`):
 
-- ``[medium]`` density (kg/m³), youngs_modulus (Pa), spacing ℓ (m), thickness h (m), damping_ratio ζ.
+- ``[medium]`` density (kg/m³), youngs_modulus (Pa), spacing ℓ (m), thickness h (m), damping_ratio ζ, base
+  ("none" | "rigid"), and ``[[medium.layers]]`` tables from the surface down with rows (an integer ≥ 1; the
+  last layer may omit it and extend without end), density, youngs_modulus and damping_ratio (defaults:
+  ``[medium]``'s). The top layer defines the units; ``case.layering`` is the dimensionless
+  :class:`~hexbem.layers.Layering` (None without layers: the homogeneous half-plane).
 - ``[lattice]`` N, perturbation σ/ℓ, seed, match_N (perturb only inside that smaller lattice).
 - ``[nonlinearity]`` enabled, geometry ("nonlinear" | "linear"), radius (the dimension of the region
   that holds BKV elements and nonlinear geometry, 0 = N), friction_ratio F_cr/F̂, lock ("rigid" |
@@ -40,6 +44,7 @@ from pathlib import Path
 from . import geometry as geo
 from . import loads as lds
 from .lattice import WeakCluster
+from .layers import Layer, Layering
 from .units import Medium
 
 CASE_FILE = "case.toml"
@@ -76,6 +81,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "spacing": Key(NUMBER, 0.2, "interparticle distance ℓ", "m", 0, exclusive_minimum=True),
         "thickness": Key(NUMBER, 1.0, "out-of-plane thickness h", "m", 0, exclusive_minimum=True),
         "damping_ratio": Key(NUMBER, 0.2, "damping ratio ζ = C_e/C_crit", "1", 0, 1.0),
+        "base": Key(str, "none", "below the last of [[medium.layers]]: 'rigid' fixes the row under it (bedrock), "
+                    "'none' lets the last layer extend without end", "", choices=("none", "rigid")),
+        "layers": Key(dict, None, "soil layers from the surface down ([[medium.layers]])", kind="tables"),
     },
     "lattice": {
         "N": Key(int, 8, "near-field dimension (half-hexagon with 3N+1 interface particles)", "", 1, 200),
@@ -172,6 +180,19 @@ SCHEMA: dict[str, dict[str, Key]] = {
                          "particle and element to write (the receivers, events and diagnostics are always written)", "",
                          choices=("displacement", "velocity", "state", "energy"), kind="list"),
     },
+}
+
+#: The keys of one ``[[medium.layers]]`` table; density, youngs_modulus and damping_ratio default to
+#: ``[medium]``'s, and the top layer's define the units (hexbem.conventions §1).
+LAYER_KEYS = {
+    "rows": Key(int, None, "thickness of the layer in rows of the lattice (the last layer may omit it and then "
+                "extends downwards without end)", "rows", 1),
+    "density": Key(NUMBER, None, "mass density ρ of the layer (default: [medium] density)", "kg/m³", 0,
+                   exclusive_minimum=True),
+    "youngs_modulus": Key(NUMBER, None, "Young's modulus E of the layer (default: [medium] youngs_modulus)", "Pa", 0,
+                          exclusive_minimum=True),
+    "damping_ratio": Key(NUMBER, None, "damping ratio ζ of the layer, C_e over its own C_crit (default: [medium] "
+                         "damping_ratio)", "1", 0, 1.0),
 }
 
 WEAK_CLUSTER_KEYS = {
@@ -276,6 +297,8 @@ class Case:
     solver: SolverSpec
     output: OutputSpec
     load_specs: tuple[LoadSpec, ...] = ()    # every load; ``load`` is the first
+    layering: Layering | None = None         # the layered medium (None: the homogeneous half-plane)
+    layers_si: tuple = ()                    # its layers as given: dicts of rows, density, youngs_modulus, damping_ratio
     raw: dict = field(repr=False, compare=False, default_factory=dict)
     text: str | None = field(repr=False, compare=False, default=None)
 
@@ -473,8 +496,15 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
             raise _unknown(origin, name, [*SCHEMA, LOADS], "section")
     v = {name: _section(origin, name, data.get(name, {}), schema) for name, schema in SCHEMA.items()}
 
-    medium = Medium(**{k: float(x) for k, x in v["medium"].items()})
+    md = dict(v["medium"])
+    layering, layers_si = _layering(origin, md.pop("layers"), md.pop("base"), md)
+    if layers_si:
+        md.update({k: layers_si[0][k] for k in ("density", "youngs_modulus", "damping_ratio")})
+    medium = Medium(**{k: float(x) for k, x in md.items()})
     lat = LatticeSpec(**v["lattice"])
+    if layering is not None and layering.rigid and lat.N >= layering.depth:
+        raise CaseError(f"{origin}: [lattice] N = {lat.N} reaches the rigid base (row {layering.depth}, under "
+                        f"{layering.depth} rows of [[medium.layers]]); Γ must lie above it: N <= {layering.depth - 1}")
     if lat.match_N > lat.N:
         raise CaseError(f"{origin}: [lattice] match_N = {lat.match_N} must be <= N = {lat.N} (0 means N)")
     nl = dict(v["nonlinearity"])
@@ -517,7 +547,40 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
                             f"near field (0 <= n <= N, |m| <= 2N - n)")
     output = OutputSpec(receivers=out["receivers"], variables=out["variables"])
     return Case(directory=Path(directory), medium=medium, lattice=lat, nonlinearity=nonlinearity, load=load,
-                time=time, boundary=boundary, solver=solver, output=output, load_specs=load_specs, raw=data)
+                time=time, boundary=boundary, solver=solver, output=output, load_specs=load_specs, raw=data,
+                layering=layering, layers_si=layers_si)
+
+
+def _layering(origin: str, tables, base: str, medium: dict):
+    """``([[medium.layers]]`` as a dimensionless :class:`~hexbem.layers.Layering` (None without layers), the
+    layers in SI as dicts)``; a layer's missing density, youngs_modulus and damping_ratio are ``medium``'s."""
+    if tables is None:
+        if base != "none":
+            raise CaseError(f"{origin}: [medium] base = {base!r} needs [[medium.layers]] above it (without layers "
+                            f"the medium is the homogeneous half-plane)")
+        return None, ()
+    if not tables:
+        raise CaseError(f"{origin}: [medium] layers is empty; give at least one [[medium.layers]] table")
+    si = []
+    for i, table in enumerate(tables):
+        v = _section(origin, f"medium.layers[{i}]", table, LAYER_KEYS)
+        si.append({"rows": v["rows"], **{k: float(medium[k] if v[k] is None else v[k])
+                                        for k in ("density", "youngs_modulus", "damping_ratio")}})
+    for i, layer in enumerate(si[:-1]):
+        if layer["rows"] is None:
+            raise CaseError(f"{origin}: [medium.layers[{i}]] needs rows: only the last layer may omit it and "
+                            f"extend without end")
+    last = len(si) - 1
+    if base == "rigid" and si[-1]["rows"] is None:
+        raise CaseError(f"{origin}: [medium.layers[{last}]] needs rows: base = 'rigid' lies under the last layer")
+    if base == "none" and si[-1]["rows"] is not None:
+        raise CaseError(f"{origin}: [medium.layers[{last}]] rows = {si[-1]['rows']}: with base = 'none' the last "
+                        f"layer extends without end, so omit its rows (or set [medium] base = 'rigid')")
+    top = si[0]
+    layers = tuple(Layer(rows=x["rows"], density=x["density"] / top["density"],
+                         stiffness=x["youngs_modulus"] / top["youngs_modulus"], damping_ratio=x["damping_ratio"])
+                   for x in si)
+    return Layering(layers, base), tuple(si)
 
 
 #: The top-level array of tables that replaces ``[load]`` with several loads.
@@ -684,7 +747,8 @@ def load_case(path) -> Case:
 def reference() -> str:
     """A Markdown table of every case-file key with its default, units and meaning (for the README)."""
     lines = ["| key | default | units | meaning |", "| --- | --- | --- | --- |"]
-    for section, schema in list(SCHEMA.items()) + [("nonlinearity.weak_clusters", WEAK_CLUSTER_KEYS)]:
+    for section, schema in list(SCHEMA.items()) + [("medium.layers", LAYER_KEYS),
+                                                   ("nonlinearity.weak_clusters", WEAK_CLUSTER_KEYS)]:
         for key, spec in schema.items():
             if spec.kind == "tables":
                 continue

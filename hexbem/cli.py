@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import signal
 import sys
@@ -27,6 +28,40 @@ from . import __version__  # noqa: E402
 from .case import CaseError, load_case  # noqa: E402
 from .geometry import CELL_CONFIGURATIONS  # noqa: E402
 from .progress import FarFieldProgress, RunProgress, choose_mode  # noqa: E402
+
+
+def _layer_lines(case) -> list[str]:
+    """``hexbem info``'s lines on a layered medium: each layer in SI and in the top layer's units, its wave
+    speeds and quarter-wave frequencies, and the lattice's first cut-offs on a rigid base."""
+    lay = case.layering
+    if lay is None:
+        return []
+    med = case.medium
+    w0, ell = med.omega0, med.spacing
+    lines = [f"layers          {lay.describe()}; units of the top layer"]
+    top = 0
+    for k, (layer, si) in enumerate(zip(lay.layers, case.layers_si)):
+        cp, cs = layer.wave_speeds
+        rows = f"rows {top}–{top + layer.rows}" if layer.rows else f"rows {top}–∞"
+        line = (f"  layer {k + 1}       {rows}: ρ = {si['density']:g} kg/m³ ({layer.density:g}), E = "
+                f"{si['youngs_modulus']:g} Pa ({layer.stiffness:g}), ζ = {layer.damping_ratio:g} (C_e/K_e = "
+                f"{2 * layer.loss:.4g}/ω0); c_P = {cp * ell * w0:.4g} m/s ({cp:.4g}), c_S = {cs * ell * w0:.4g} m/s "
+                f"({cs:.4g})")
+        if layer.rows:
+            H = layer.rows * math.sqrt(3.0) / 2.0
+            f = [c * math.pi / (2.0 * H) for c in (cs, cp)]
+            line += (f"; quarter-wave S {f[0] * w0 / (2 * math.pi):.4g} Hz ({f[0]:.4g}), "
+                     f"P {f[1] * w0 / (2 * math.pi):.4g} Hz ({f[1]:.4g})")
+            top += layer.rows
+        lines.append(line)
+    if lay.rigid:
+        c = lay.cutoffs(3)
+        lines.append(f"rigid base      row {lay.depth} ({lay.depth * math.sqrt(3) / 2 * ell:.4g} m) fixed; first "
+                     f"cut-offs " + ", ".join(f"{x * w0 / (2 * math.pi):.4g} Hz ({x:.4g})" for x in c)
+                     + " (lattice column at κ_x = 0; below the first nothing radiates)")
+    if not lay.proportional:
+        lines.append("damping         C_e/K_e differs between layers: not proportional, β(s) is computed in s")
+    return lines
 
 
 def _info(args) -> int:
@@ -59,6 +94,7 @@ def _info(args) -> int:
         f"scales          length {med.scale('length'):.4g} m, time {med.scale('time'):.4g} s, "
         f"force {med.scale('force'):.4g} N, energy {med.scale('energy'):.4g} J",
         f"wave speeds     c_P = {med.wave_speeds()['P']:.4g} m/s, c_S = {med.wave_speeds()['S']:.4g} m/s",
+        *_layer_lines(case),
         *describe_loads(case),
         f"time            t_end = {case.time.end:g} = {t_s * 1e3:.4g} ms, output every "
         f"{case.time.output_interval:g} ({int(round(case.time.end / case.time.output_interval))} samples)",

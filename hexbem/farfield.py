@@ -36,12 +36,9 @@ class FarFieldInterface:
     history: HistoryConvolution
 
 
-def far_field_patch(N: int, L: int):
-    """Stiffness and masses of the regular far field between Γ_N and a fixed Γ_L (its triangles only).
-
-    Returns ``(K, m, n)``: K sparse CSR and m the lumped masses over the free far-field dofs, ordered
-    with the n = 2(3N+1) Γ_N dofs first (canonical order, interleaved x, z), then the others.
-    """
+def _patch(N: int, L: int, layering=None):
+    """The far-field triangles between Γ_N and a fixed Γ_L (and above a rigid base), with their particles
+    ordered Γ_N first: ``(x, far_tris, order, dofs, n_particles, n)``, and each triangle's layer."""
     if L <= N:
         raise ValueError(f"far-field dimension L = {L} must exceed N = {N}")
     mn = geo.near_field_particles(L)
@@ -51,11 +48,51 @@ def far_field_patch(N: int, L: int):
     lookup = {tuple(p): i for i, p in enumerate(mn.tolist())}
     gamma = [lookup[p] for p in geo.interface(N)]
     skip = {lookup[p] for p in geo.interface(L)} | set(gamma)
+    layer = np.zeros(len(far_tris), dtype=np.int64)
+    if layering is not None:
+        if layering.rigid:
+            far_tris = far_tris[mn[far_tris, 1].max(axis=1) <= layering.depth]
+            skip |= set(np.flatnonzero(mn[:, 1] >= layering.depth).tolist())
+        layer = layering.band_layer(int(mn[far_tris, 1].min(axis=1).max()) + 1)[mn[far_tris, 1].min(axis=1)]
     order = np.asarray(gamma + [i for i in np.unique(far_tris).tolist() if i not in skip])
     dofs = (2 * order[:, None] + np.arange(2)).ravel()
-    K = assembly.stiffness_matrix(x, far_tris, n_particles=len(mn)).tocsr()[dofs][:, dofs]
-    m = np.repeat(assembly.lumped_mass(far_tris, len(mn))[order], 2)
-    return K, m, 2 * len(gamma)
+    return x, far_tris, order, dofs, len(mn), 2 * len(gamma), layer
+
+
+def far_field_patch(N: int, L: int):
+    """Stiffness and masses of the regular far field between Γ_N and a fixed Γ_L (its triangles only).
+
+    Returns ``(K, m, n)``: K sparse CSR and m the lumped masses over the free far-field dofs, ordered
+    with the n = 2(3N+1) Γ_N dofs first (canonical order, interleaved x, z), then the others.
+    """
+    x, far_tris, order, dofs, n_p, n, _ = _patch(N, L)
+    K = assembly.stiffness_matrix(x, far_tris, n_particles=n_p).tocsr()[dofs][:, dofs]
+    m = np.repeat(assembly.lumped_mass(far_tris, n_p)[order], 2)
+    return K, m, n
+
+
+def layered_far_field_patch(N: int, L: int, layering):
+    """The far field of a layered medium (:class:`hexbem.layers.Layering`) between Γ_N and a fixed Γ_L,
+    above its rigid base if it has one, in the top layer's units: ``(K, C, m, n)`` with K = Σ e_k K_k,
+    C = Σ 2ζ′_k e_k K_k (sparse CSR) and m = Σ r_k m_k over the free far-field dofs, Γ_N's n dofs first.
+
+    >>> from hexbem.layers import Layer, Layering
+    >>> K, C, m, n = layered_far_field_patch(2, 4, Layering((Layer(2), Layer(None, density=2.0))))
+    >>> n, (6 * m[:n:2]).round(6).tolist()   # Γ_2's far masses ×6: the three triangles under row 2 weigh 2 each
+    (14, [2.0, 3.0, 7.0, 6.0, 7.0, 3.0, 2.0])
+    """
+    x, far_tris, order, dofs, n_p, n, layer = _patch(N, L, layering)
+    K = C = 0
+    m = np.zeros(n_p)
+    for k, lay in enumerate(layering.layers):
+        sel = far_tris[layer == k]
+        if not len(sel):
+            continue
+        Kk = lay.stiffness * assembly.stiffness_matrix(x, sel, n_particles=n_p).tocsr()[dofs][:, dofs]
+        K = K + Kk
+        C = C + 2.0 * lay.loss * Kk
+        m += lay.density * assembly.lumped_mass(sel, n_p)
+    return K.tocsr(), C.tocsr(), np.repeat(m[order], 2), n
 
 
 def finite_far_field_modes(N: int, L: int):

@@ -379,7 +379,7 @@ def transfer_matrix(theta, w):
 # ---------------------------------------------------------------------------------------------
 
 def _chain_greens_cf(theta, w, n_max: int, source_rows=None) -> np.ndarray:
-    """Component-first chain Green's matrix: shape (2, 2, n_max + 1, n_src, L)."""
+    """Component-first chain Green's matrix of the half-plane: shape (2, 2, n_max + 1, n_src, L)."""
     theta = np.asarray(theta, dtype=float).ravel()
     A_s, A0, Ap, Am = _chain_blocks_cf(theta, complex(w))
     S = _bulk_closure_cf(A0, Ap, Am)
@@ -387,22 +387,62 @@ def _chain_greens_cf(theta, w, n_max: int, source_rows=None) -> np.ndarray:
     D = [A0] * n
     D[0] = A_s
     D[-1] = D[-1] - A0 + S      # last row closed by the decaying modes: D + A₊T
+    return _chain_solve_cf(D, [Ap] * (n - 1), [Am] * (n - 1), source_rows)
+
+
+def _layered_chain_cf(theta, layering, coef, n_max: int, source_rows=None) -> np.ndarray:
+    """Component-first chain Green's matrix of a layered medium (:class:`hexbem.layers.Layering` with
+    :class:`~hexbem.layers.BandCoefficients` ``coef``): shape (2, 2, n_max + 1, n_src, L).
+
+    Band b (rows b, b + 1) of layer k adds a_k K_layer(θ) − m_k/2 to both rows' diagonals and a_k K₀₁, a_k K₁₀
+    to their couplings. A rigid base ends the chain at the row above it; an unbounded last layer closes it by
+    its decaying modes, from a row whose bands above and below both belong to it.
+    """
+    theta = np.asarray(theta, dtype=float).ravel()
+    K = _layer_stiffness_cf(theta)
+    eye = np.eye(2)[..., None]
+    depth = layering.depth
+    n = depth if layering.rigid else max(n_max, depth + 1) + 1
+    if n_max + 1 > n:
+        raise ValueError(f"row {n_max} is not above the rigid base (row {depth}, fixed)")
+    a, m = coef.a, coef.m
+    top = [a[k] * K[0, 0] - (0.5 * m[k]) * eye for k in range(len(a))]
+    bottom = [a[k] * K[1, 1] - (0.5 * m[k]) * eye for k in range(len(a))]
+    up = [a[k] * K[0, 1] for k in range(len(a))]
+    down = [a[k] * K[1, 0] for k in range(len(a))]
+    band = layering.band_layer(n if layering.rigid else n - 1)
+    D = [top[band[0]]] + [bottom[band[i - 1]] + top[band[i]] for i in range(1, n if layering.rigid else n - 1)]
+    if not layering.rigid:
+        L = len(a) - 1
+        D.append(_bulk_closure_cf(top[L] + bottom[L], up[L], down[L]))
+    G = _chain_solve_cf(D, [up[band[i]] for i in range(n - 1)], [down[band[i]] for i in range(n - 1)],
+                        source_rows)
+    return G[:, :, : n_max + 1]
+
+
+def _chain_solve_cf(D, Ap, Am, source_rows=None) -> np.ndarray:
+    """Green's matrix of a block-tridiagonal chain, component-first (2, 2, n, n_src, L).
+
+    ``D`` (n blocks) are the diagonal, ``Ap[i]`` couples row i to row i + 1 and ``Am[i]`` row i + 1 to row i
+    (n − 1 each); every block is (2, 2, L). O(n) 2×2 operations per source row, vectorised over θ and sources.
+    """
+    n = len(D)
     # Left-connected (rows above eliminated) and right-connected (rows below) Green's blocks.
     sigL = [D[0]]
     gL = [_inv2(D[0])]
     for i in range(1, n):
-        sigL.append(D[i] - _mm(_mm(Am, gL[i - 1]), Ap))
+        sigL.append(D[i] - _mm(_mm(Am[i - 1], gL[i - 1]), Ap[i - 1]))
         gL.append(_inv2(sigL[i]))
     gR = [None] * n
     gR[-1] = _inv2(D[-1])
     for i in range(n - 2, -1, -1):
-        gR[i] = _inv2(D[i] - _mm(_mm(Ap, gR[i + 1]), Am))
+        gR[i] = _inv2(D[i] - _mm(_mm(Ap[i], gR[i + 1]), Am[i]))
     rows = list(range(n)) if source_rows is None else [int(j) for j in source_rows]
-    L = len(theta)
+    L = D[0].shape[-1]
     G = np.zeros((2, 2, n, len(rows), L), dtype=complex)
     rows_a = np.asarray(rows)
     for c, j in enumerate(rows):
-        sig = sigL[j] if j == n - 1 else sigL[j] - _mm(_mm(Ap, gR[j + 1]), Am)
+        sig = sigL[j] if j == n - 1 else sigL[j] - _mm(_mm(Ap[j], gR[j + 1]), Am[j])
         G[:, :, j, c] = _inv2(sig)
     # Propagate away from each source row, vectorised over the source columns: below the source
     # u_i = −gR_i A₋ u_{i−1}, above it u_i = −gL_i A₊ u_{i+1}.
@@ -410,12 +450,12 @@ def _chain_greens_cf(theta, w, n_max: int, source_rows=None) -> np.ndarray:
     for i in range(1, n):
         cols = slice(0, i) if full else np.flatnonzero(rows_a < i)
         if full or len(cols):
-            down = -_mm(gR[i], Am)
+            down = -_mm(gR[i], Am[i - 1])
             G[:, :, i, cols] = _mm(down[:, :, None], G[:, :, i - 1, cols])
     for i in range(n - 2, -1, -1):
         cols = slice(i + 1, n) if full else np.flatnonzero(rows_a > i)
         if full or len(cols):
-            up = -_mm(gL[i], Ap)
+            up = -_mm(gL[i], Ap[i])
             G[:, :, i, cols] = _mm(up[:, :, None], G[:, :, i + 1, cols])
     return G
 
@@ -463,10 +503,14 @@ class TrapezoidLevels:
 
     ``next()`` returns the table of the next level; evaluations of earlier
     levels are reused (each level adds the midpoints of the previous grid).
+    ``chain(theta, n_max, rows)`` gives the component-first Ĝ at the points
+    ``theta``; by default the half-plane's at w (:func:`_chain_greens_cf`).
+    ``w`` labels the table (and the error messages).
     """
 
-    def __init__(self, w, n_max, rows, dp, L0=None):
+    def __init__(self, w, n_max, rows, dp, L0=None, chain=None):
         self.w = complex(w)
+        self.chain = chain
         self.n_max = int(n_max)
         self.rows = tuple(int(r) for r in rows)
         self.dp = np.asarray(dp, dtype=np.int64)
@@ -480,6 +524,8 @@ class TrapezoidLevels:
 
     def _greens_on(self, theta):
         """Component-first Ĝ at the points ``theta`` (2, 2, n, c, len(theta))."""
+        if self.chain is not None:
+            return self.chain(theta, self.n_max, self.rows)
         return _chain_greens_cf(theta, self.w, self.n_max, self.rows)
 
     def _greens_on_subgrids(self, sig, partner_of):
@@ -605,8 +651,10 @@ def converge(levels: TrapezoidLevels, quantity, tol: float, max_points: int = MA
             table.error = err
             return cur, table, err
         if table.L >= max_points:
+            where = (f"w = {levels.w:.6g} is too close to the spectrum [0, {W_MAX:g}]" if levels.chain is None
+                     else f"s = {levels.w:.6g} is too close to the layered medium's spectrum")
             raise ValueError(f"the trapezoid rule over theta did not reach tol = {tol:g} with {table.L} points "
-                             f"(reached {d:.2e}); w = {levels.w:.6g} is too close to the spectrum [0, {W_MAX:g}]")
+                             f"(reached {d:.2e}); {where}")
         prev, d_prev = cur, d
 
 
@@ -626,6 +674,26 @@ def _check_points(points, what):
     return pts
 
 
+def _point_table(source, receivers, tol, levels_for):
+    """Converged Green's values [receiver, a, b] for one source, with ``levels_for(n_max, row, dps)`` giving
+    the :class:`TrapezoidLevels`; returns ``(values, table)``."""
+    ms, ns = _check_points([source], "source")[0]
+    rec = _check_points(receivers, "receiver")
+    n_max = max([ns] + [n for _, n in rec])
+    ps = sheared_index(ms, ns)
+    dps = np.array([sheared_index(m, n) - ps for m, n in rec], dtype=np.int64)
+    udp = np.unique(dps)
+    levels = levels_for(n_max, ns, udp)
+    rrows = np.array([n for _, n in rec])
+    pos = np.searchsorted(udp, dps)
+
+    def gather(table):
+        return table.values[rrows, 0, pos]
+
+    val, table, _ = converge(levels, gather, check_tol(tol))
+    return val, table
+
+
 def displacement0(w, source, receivers, tol=1e-12, return_info=False):
     """Undamped Green's displacements G0(w) (w scalar, off the spectrum): shape (len(receivers), 2, 2).
 
@@ -633,31 +701,53 @@ def displacement0(w, source, receivers, tol=1e-12, return_info=False):
     in component b at ``source`` (0 = x, 1 = z) for K0 − wM.
     """
     w = complex(check_frequency_squared(w))
-    ms, ns = _check_points([source], "source")[0]
-    rec = _check_points(receivers, "receiver")
-    n_max = max([ns] + [n for _, n in rec])
-    ps = sheared_index(ms, ns)
-    dps = np.array([sheared_index(m, n) - ps for m, n in rec], dtype=np.int64)
-    udp = np.unique(dps)
-    levels = TrapezoidLevels(w, n_max, [ns], udp)
-    rrows = np.array([n for _, n in rec])
-    pos = np.searchsorted(udp, dps)
-
-    def gather(table):
-        return table.values[rrows, 0, pos]
-
-    val, table, err = converge(levels, gather, check_tol(tol))
+    val, table = _point_table(source, receivers, tol, lambda n_max, ns, udp: TrapezoidLevels(w, n_max, [ns], udp))
     return (val, table) if return_info else val
 
 
-def displacement(s, source, receivers, zeta=0.2, tol=1e-12):
-    """Half-plane Green's displacements g_u(s): shape s.shape + (len(receivers), 2, 2).
+def layered_levels(s, layering, n_max, rows, dp):
+    """:class:`TrapezoidLevels` of a layered medium (:class:`hexbem.layers.Layering`) at one s, Re s > 0, and
+    the factor its values are divided by (1 + 2ζ′s on the correspondence path, else 1)."""
+    coef = layering.coefficients(s)
+    layering.check_row(n_max, "a point")
+
+    def chain(theta, n, rws):
+        return _layered_chain_cf(theta, layering, coef, n, rws)
+
+    return TrapezoidLevels(s, n_max, rows, dp, chain=chain), coef.factor
+
+
+def check_medium(medium, zeta):
+    """``(layering, ζ)``: ``medium`` as a :class:`hexbem.layers.Layering` (None: the half-plane) and the
+    damping ratio (for a medium, its top layer's; ``zeta`` must then be None or equal to it)."""
+    if medium is None:
+        return None, check_zeta(0.2 if zeta is None else zeta)
+    from .layers import Layering
+
+    if not isinstance(medium, Layering):
+        raise TypeError(f"medium must be a hexbem.layers.Layering or None, got {type(medium).__name__}")
+    top = medium.layers[0].damping_ratio
+    if zeta is not None and check_zeta(zeta) != top:
+        raise ValueError(f"zeta = {zeta!r} conflicts with the medium's top layer (damping_ratio {top:g}); "
+                         "a layered medium carries each layer's damping: leave zeta out")
+    return medium, top
+
+
+def displacement(s, source, receivers, zeta=None, tol=1e-12, medium=None):
+    """Green's displacements g_u(s) of the half-plane or of a layered medium: shape s.shape + (len(receivers), 2, 2).
 
     ``[..., r, a, b]`` is the displacement component a (0 = x, 1 = z) at
     receiver r due to a unit force in component b at ``source``. Source and
-    receivers are particles (m, n) anywhere in the half-plane. Computed as
-    G0(w)/(1 + 2ζs) with w = −s²/(1 + 2ζs) (correspondence principle); ``tol`` is
-    the relative accuracy aimed at (trapezoid levels agree to ``tol``).
+    receivers are particles (m, n) anywhere in the medium (above a rigid base).
+    ``tol`` is the relative accuracy aimed at (trapezoid levels agree to ``tol``).
+
+    - ``medium=None``: the homogeneous half-plane with damping ratio ``zeta``
+      (default 0.2), as G0(w)/(1 + 2ζs) with w = −s²/(1 + 2ζs)
+      (correspondence principle), for any s off the spectral arcs.
+    - ``medium`` a :class:`hexbem.layers.Layering`: the layered chain per θ,
+      on its "w" path (correspondence) when every layer has the same C_e/K_e
+      and on its "s" path otherwise (:meth:`~hexbem.layers.Layering.coefficients`);
+      Re s > 0, and ``zeta`` is the top layer's (leave it out).
 
     >>> g = displacement(np.array([0.5, 1.0 + 1.0j]), (0, 0), [(0, 0), (3, 1)])
     >>> g.shape
@@ -665,10 +755,23 @@ def displacement(s, source, receivers, zeta=0.2, tol=1e-12):
     >>> bool(np.allclose(g[:, 1], displacement(np.array([0.5, 1.0 + 1.0j]), (3, 1), [(0, 0)])[:, 0].swapaxes(-1, -2)))
     True
     """
-    z = check_zeta(zeta)
+    layering, z = check_medium(medium, zeta)
     s = np.asarray(s, dtype=complex)
-    w = check_laplace_parameter(s, z)
-    out = np.empty(s.shape + (len(_check_points(receivers, "receiver")), 2, 2), dtype=complex)
+    n_rec = len(_check_points(receivers, "receiver"))
+    out = np.empty(s.shape + (n_rec, 2, 2), dtype=complex)
+    if layering is None:
+        w = check_laplace_parameter(s, z)
+        for idx in np.ndindex(s.shape):
+            out[idx] = displacement0(w[idx], source, receivers, tol) / (1.0 + 2.0 * z * s[idx])
+        return out
     for idx in np.ndindex(s.shape):
-        out[idx] = displacement0(w[idx], source, receivers, tol) / (1.0 + 2.0 * z * s[idx])
+        factor = []
+
+        def levels_for(n_max, ns, udp, si=s[idx]):
+            levels, f = layered_levels(si, layering, n_max, [ns], udp)
+            factor.append(f)
+            return levels
+
+        val, _ = _point_table(source, receivers, tol, levels_for)
+        out[idx] = val / factor[0]
     return out

@@ -55,8 +55,8 @@ OPTIONS = MappingProxyType({
 })
 
 
-def time_response(source, direction, pulse, receivers, t, zeta: float = 0.2, tol: float = 1e-10,
-                  method: str = "dehoog", progress=None, **options) -> ilt.InverseResult:
+def time_response(source, direction, pulse, receivers, t, zeta: float | None = None, tol: float = 1e-10,
+                  method: str = "dehoog", progress=None, medium=None, **options) -> ilt.InverseResult:
     """Displacement history of ``receivers`` for the load ``pulse(t)·direction`` at ``source``.
 
     Parameters
@@ -67,7 +67,9 @@ def time_response(source, direction, pulse, receivers, t, zeta: float = 0.2, tol
         ``laplace(s)``.
     receivers : particles (m, n) whose displacement is returned.
     t : 1-D array of positive times (u(0) = 0 from rest).
-    zeta : damping ratio.
+    zeta : damping ratio of the half-plane (default 0.2).
+    medium : a layered medium (:class:`hexbem.layers.Layering`) instead of the half-plane; ζ is then its
+        (leave ``zeta`` out). The Bromwich line (Re s > 0) is where its Green's function is defined.
     tol : requested accuracy relative to max|u| (over receivers, components, times); windows are
         refined until the estimate meets it or stops improving (the floor is about 1e-10).
         ``params["reached"]`` says whether it was met; nothing is refused here.
@@ -91,7 +93,8 @@ def time_response(source, direction, pulse, receivers, t, zeta: float = 0.2, tol
         raise ValueError(f"unknown option(s) {sorted(unknown)}; valid: {sorted(OPTIONS)}")
     opts = dict(OPTIONS)
     opts.update(options)
-    z = gr.check_zeta(zeta)
+    layering, z = gr.check_medium(medium, zeta)
+    zeta_g = None if layering is not None else z
     t = np.asarray(t, dtype=float)
     if t.ndim != 1 or t.size == 0 or not np.all(np.isfinite(t)) or np.any(t <= 0):
         raise ValueError("t must be a 1-D array of positive finite times")
@@ -120,7 +123,8 @@ def time_response(source, direction, pulse, receivers, t, zeta: float = 0.2, tol
     split = _sine_split(pulse)
     if split is None:
         def F(s):
-            return halfplane_response(s, source, direction, load, receivers, zeta=z, tol=green_tol)
+            return halfplane_response(s, source, direction, load, receivers, zeta=zeta_g, tol=green_tol,
+                                      medium=layering)
 
         res = invert(F, t, "u")
         values, error, parts = res.values, res.error, {"u": res.params}
@@ -131,7 +135,8 @@ def time_response(source, direction, pulse, receivers, t, zeta: float = 0.2, tol
         F1, F2, T_p = split
 
         def green(s):
-            return halfplane_response(s, source, direction, None, receivers, zeta=z, tol=green_tol)
+            return halfplane_response(s, source, direction, None, receivers, zeta=zeta_g, tol=green_tol,
+                                      medium=layering)
 
         r1 = invert(lambda s: green(s) * F1(s)[:, None, None], t, "u1")
         values, error = r1.values.copy(), r1.error.copy()
@@ -177,7 +182,7 @@ def time_response_for_case(case, receivers=None, t=None, progress=None, **option
 
     Defaults: ``receivers = case.output.receivers``, ``t = output_interval, 2·output_interval, …,
     case.time.end`` (dimensionless), the case's load particle, direction and pulse, ζ =
-    ``case.medium.damping_ratio``, tol = 1e-10 (so that u is accurate to ≤ 1e-8 of max|u| with a
+    ``case.medium.damping_ratio`` (or the case's layered medium, ``case.layering``), tol = 1e-10 (so that u is accurate to ≤ 1e-8 of max|u| with a
     margin; the estimate says what was reached).
     """
     if receivers is None:
@@ -185,5 +190,8 @@ def time_response_for_case(case, receivers=None, t=None, progress=None, **option
     if t is None:
         dt = case.time.output_interval
         t = dt * np.arange(1, int(math.floor(case.time.end / dt + 1e-9)) + 1)
+    if case.layering is not None:
+        return time_response(case.load.particle, case.load.direction, case.pulse(), receivers, t,
+                             medium=case.layering, progress=progress, **options)
     return time_response(case.load.particle, case.load.direction, case.pulse(), receivers, t,
                          zeta=case.medium.damping_ratio, progress=progress, **options)

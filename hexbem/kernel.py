@@ -119,7 +119,7 @@ import hashlib
 import json
 import math
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
 from typing import Callable, Mapping
@@ -478,6 +478,49 @@ def _full(upper: np.ndarray, iu, n) -> np.ndarray:
     return out
 
 
+def invert_kernels(samples, t, tol, opts, progress, init, iu):
+    """de Hoog (:func:`hexbem.ilt.dehoog_adaptive`) of the three transforms ``samples(s)`` (upper triangles
+    ``iu``) on the grid ``t`` = dt, 2dt, …, over the windows of ``opts``; ``init`` holds the t = 0 values.
+    Returns ``(res, arrays, hist)``: the inverse transform's result, the (J+1, n, n) kernels and their
+    estimated max abs errors per time."""
+    edges = window_edges(t[0], t[-1], opts["ratio_early"], opts["ratio_late"], opts["t_switch"])
+    M0, per_T = int(opts["M"]), float(opts["M_per_T"])
+    res = ilt.dehoog_adaptive(
+        samples, t, tol=tol, M=lambda T: max(M0, int(math.ceil(per_T * T))), M_max=int(opts["M_max"]),
+        growth=float(opts["growth"]), groups=0, progress=progress, batch=16, edges=edges,
+        T_factor=float(opts["T_factor"]), gamma_T=float(opts["gamma_T"]), algorithm="toeplitz",
+        resonance_check=True)
+    n = init["beta"].shape[0]
+    arrays, hist = {}, {}
+    for q, name in enumerate(KERNELS):
+        full = np.empty((len(t) + 1, n, n))
+        full[0] = init[name]
+        full[1:] = _full(res.values[:, q], iu, n)
+        arrays[name] = full
+        h = np.zeros(len(t) + 1)
+        h[1:] = res.error[:, q].max(axis=1)
+        hist[name] = h
+    return res, arrays, hist
+
+
+def time_checks(arrays, init, t, taylor) -> dict:
+    """Checks of inverse-transformed kernels ``arrays`` (each (J+1, n, n), t = 0 first) relative to each
+    kernel's max: ``extrapolated_t0_*``, the values at t = dt … 6dt extrapolated to t = 0 against ``init``,
+    and ``short_time_series_*``, the values on t ≤ 1 against ``taylor(t)`` (β, β̇, β̈ from a series)."""
+    checks = {}
+    if len(t) >= 6:
+        for name in KERNELS:
+            ext = _extrapolate_to_zero(arrays[name][1:])
+            checks[f"extrapolated_t0_{name}"] = float(np.abs(ext - init[name]).max()) / float(np.abs(arrays[name]).max())
+    short = t <= 1.0 + 1e-12
+    if np.any(short):
+        series = taylor(t[short])
+        for q, name in enumerate(KERNELS):
+            checks[f"short_time_series_{name}"] = float(np.abs(arrays[name][1:][short] - series[q]).max()) \
+                / float(np.abs(arrays[name]).max())
+    return checks
+
+
 def compute_kernel(N: int, zeta: float = 0.2, t_end: float = 100.0, dt: float = 0.05, tol: float = 1e-8,
                    method: str = "dehoog", progress: Callable[[int, int], None] | None = None,
                    cache: dict | None = None, **options) -> KernelResult:
@@ -511,42 +554,12 @@ def compute_kernel(N: int, zeta: float = 0.2, t_end: float = 100.0, dt: float = 
     moments = MomentSeries(N)
     n = moments.m.shape[1]
     samples = _Samples(N, zeta, float(opts["beta_tol"]), float(opts["w_series"]), moments, cache)
-    edges = window_edges(t[0], t[-1], opts["ratio_early"], opts["ratio_late"], opts["t_switch"])
-    M0, per_T = int(opts["M"]), float(opts["M_per_T"])
-    res = ilt.dehoog_adaptive(
-        samples, t, tol=tol, M=lambda T: max(M0, int(math.ceil(per_T * T))), M_max=int(opts["M_max"]),
-        growth=float(opts["growth"]), groups=0, progress=progress, batch=16, edges=edges,
-        T_factor=float(opts["T_factor"]), gamma_T=float(opts["gamma_T"]), algorithm="toeplitz",
-        resonance_check=True)
-    # assemble (J+1, n, n) with the analytic t = 0 values
-    iu = samples.iu
     minv = inverse_far_mass(N)
-    b0dd = -2.0 * zeta * moments.m[1]
-    init = {"beta": np.zeros((n, n)), "beta_dot": np.diag(minv), "beta_ddot": b0dd}
-    arrays, hist = {}, {}
-    for q, name in enumerate(KERNELS):
-        full = np.empty((J + 1, n, n))
-        full[0] = init[name]
-        full[1:] = _full(res.values[:, q], iu, n)
-        arrays[name] = full
-        h = np.zeros(J + 1)
-        h[1:] = res.error[:, q].max(axis=1)
-        hist[name] = h
+    init = {"beta": np.zeros((n, n)), "beta_dot": np.diag(minv), "beta_ddot": -2.0 * zeta * moments.m[1]}
+    res, arrays, hist = invert_kernels(samples, t, tol, opts, progress, init, samples.iu)
     errors = {name: _relative(hist[name], arrays[name]) for name in KERNELS}
     # checks of the t = 0 values and of the high-frequency expansion
-    checks = {}
-    if J >= 6:
-        for name in KERNELS:
-            ext = _extrapolate_to_zero(arrays[name][1:])
-            peak = float(np.abs(arrays[name]).max())
-            checks[f"extrapolated_t0_{name}"] = float(np.abs(ext - init[name]).max()) / peak
-    short = t <= 1.0 + 1e-12
-    if np.any(short):
-        taylor = moments.taylor(t[short], zeta)
-        for q, name in enumerate(KERNELS):
-            peak = float(np.abs(arrays[name]).max())
-            checks[f"short_time_series_{name}"] = float(
-                np.abs(arrays[name][1:][short] - taylor[q]).max()) / peak
+    checks = time_checks(arrays, init, t, lambda tt: moments.taylor(tt, zeta))
     w_chk = -4.0 * float(opts["w_series"]) * (1 + 0.5j)
     direct = bd.compliance0(w_chk, N, float(opts["beta_tol"]))
     direct = 0.5 * (direct + direct.T)
@@ -639,7 +652,8 @@ def _kernel_dataset(result: KernelResult):
     from datetime import datetime, timezone
     ds.attrs.update({
         "Conventions": "CF-1.11",
-        "title": f"hexbem far-field compliance kernels on Gamma, N = {N}",
+        "title": f"hexbem far-field compliance kernels on Gamma, N = {N}, {p.get('medium', 'half-plane')}",
+        "medium": str(p.get("medium", "half-plane")),
         "source": f"hexbem {__version__}",
         "history": f"{datetime.now(timezone.utc).isoformat(timespec='seconds')} created by hexbem {__version__}",
         "references": REFERENCE,
@@ -713,7 +727,8 @@ def _refuse_if_inaccurate(result: KernelResult, tol: float, where: str):
 
 
 def _case_request(case, t_end):
-    """(N, ζ, dt, tol, method, t_end, key) of a case's kernel request (checked)."""
+    """(N, ζ, dt, tol, method, t_end, key) of a case's kernel request (checked); a layered medium's key is
+    :func:`hexbem.layeredkernel.layered_kernel_hash`."""
     N = case.lattice.N
     zeta = float(case.medium.damping_ratio)
     dt = float(case.boundary.kernel_dt)
@@ -721,6 +736,10 @@ def _case_request(case, t_end):
     method = str(case.boundary.ilt)
     t_req = float(case.time.end if t_end is None else t_end)
     _check_inputs(N, zeta, t_req, dt, tol, method)
+    if case.layering is not None:
+        from .layeredkernel import layered_kernel_hash
+
+        return N, zeta, dt, tol, method, t_req, layered_kernel_hash(N, case.layering, dt, tol)
     return N, zeta, dt, tol, method, t_req, kernel_hash(N, zeta, dt, tol, method)
 
 
@@ -739,6 +758,9 @@ def kernel_store_path(case, t_end: float | None = None, store=None) -> Path | No
 def kernel_for_case(case, progress: Callable[[int, int], None] | None = None,
                     t_end: float | None = None, store=None) -> KernelResult:
     """The kernels for ``case``, from the far-field store or computed and stored.
+
+    A layered medium (``case.layering``) has its kernels from
+    :func:`hexbem.layeredkernel.compute_layered_kernel`, stored under their own hash.
 
     Parameters: N = ``case.lattice.N``, ζ = ``case.medium.damping_ratio``, dt =
     ``case.boundary.kernel_dt``, tol = ``case.boundary.kernel_tolerance``, method =
@@ -779,7 +801,12 @@ def kernel_for_case(case, progress: Callable[[int, int], None] | None = None,
         return max(part.errors.values()) <= tol
 
     def compute():
-        result = compute_kernel(N, zeta, t_req, dt, tol, method, progress=progress)
+        if case.layering is not None:
+            from .layeredkernel import compute_layered_kernel
+
+            result = compute_layered_kernel(N, case.layering, t_req, dt, tol, progress=progress)
+        else:
+            result = compute_kernel(N, zeta, t_req, dt, tol, method, progress=progress)
         _refuse_if_inaccurate(result, tol, where)
         return result
 

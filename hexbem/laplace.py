@@ -66,13 +66,14 @@ def _direction(direction) -> np.ndarray:
     return d
 
 
-def halfplane_response(s, source, direction, load_transform, receivers, zeta: float = 0.2,
-                       tol: float = 1e-12) -> np.ndarray:
+def halfplane_response(s, source, direction, load_transform, receivers, zeta: float | None = None,
+                       tol: float = 1e-12, medium=None) -> np.ndarray:
     """Laplace-domain displacements of the half-plane at ``receivers`` for a load at ``source``.
 
     ũ(s) = g_u(s)[receiver, :, source] · direction · F̃(s), with the Green's
-    displacements of :func:`hexbem.greens.displacement`. Shape
-    s.shape + (len(receivers), 2), components (x, z).
+    displacements of :func:`hexbem.greens.displacement` (of a layered ``medium``
+    if one is given; ζ then comes from it). Shape s.shape + (len(receivers), 2),
+    components (x, z).
 
     >>> u = halfplane_response(1.0, (0, 0), (0.0, 1.0), None, [(0, 0)])
     >>> bool(u[0, 1].real > 0 and abs(u[0, 0]) < 1e-14)
@@ -80,7 +81,7 @@ def halfplane_response(s, source, direction, load_transform, receivers, zeta: fl
     """
     d = _direction(direction)
     s = np.asarray(s, dtype=complex)
-    g = gr.displacement(s, source, receivers, zeta=zeta, tol=tol)
+    g = gr.displacement(s, source, receivers, zeta=zeta, tol=tol, medium=medium)
     return (g @ d) * load_values(s, load_transform)[..., None, None]
 
 

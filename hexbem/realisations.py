@@ -13,6 +13,7 @@ sweep's figures (:mod:`hexbem.sweepfigures`).
 from __future__ import annotations
 
 import dataclasses
+import textwrap
 from pathlib import Path
 
 import numpy as np
@@ -35,6 +36,22 @@ def _spread(values) -> str:
         return "—", "—"
     q05, q50, q95 = np.quantile(v, [0.05, 0.5, 0.95])
     return f"{q50:.3g} [{q05:.3g}, {q95:.3g}]", f"{v.mean():.3g} ± {v.std(ddof=1) if v.size > 1 else 0.0:.2g}"
+
+
+def _interpenetrated(summary, spec) -> list[str]:
+    """The complete variants of ``summary`` with inverted triangles, as "seed 18 at 2 MN (t = 9.7)"."""
+    if "inverted_triangles" not in summary:
+        return []
+    over = spec.statistics_over
+    out = []
+    for i in np.flatnonzero((summary.status.values == "ok") & (summary.inverted_triangles.values > 0)):
+        label = f"{over.split('.')[-1]} {summary[over].values[i]}" if over in summary.coords else \
+            str(summary.variant_name.values[i])
+        if "load.amplitude" in summary.coords:
+            label += f" at {summary['load.amplitude'].values[i] / 1e6:g} MN"
+        t = float(summary.first_inversion_time.values[i])
+        out.append(label + (f" (from t = {t:.3g})" if np.isfinite(t) else ""))
+    return out
 
 
 def realisations_section(plan: Plan, runner, out: Path, cases_dir: Path, far_field: str,
@@ -89,16 +106,25 @@ def realisations_section(plan: Plan, runner, out: Path, cases_dir: Path, far_fie
          f"The shipped realisation is the case's own seed ({ship_seed}). {PAPER_EVENTS_NOTE}", ""]
     failed = [r for r in records if r.status != "ok"]
     if failed:
-        reasons = sorted({r.reason.split(' at t =')[0][:120] for r in failed})
+        reasons = sorted({textwrap.shorten(r.reason.split(' at t =')[0], 160, placeholder=" …") for r in failed})
         L += [f"{len(failed)} of {len(records)} realisations did not complete and are left out of the "
               f"distributions: " + "; ".join(reasons) + ".", ""]
+    inverted = _interpenetrated(summary, spec)
+    if inverted:
+        L += [f"{len(inverted)} complete realisation{'s' if len(inverted) > 1 else ''} inverted a near-field "
+              "triangle (particles passed through each other, so the model is outside its validity from then on; "
+              "see the Diagnostics section) and " + ("are" if len(inverted) > 1 else "is") + " left out of the "
+              "distributions: " + ", ".join(inverted) + ".", ""]
+    valid = {str(n) for n, st, k in zip(summary.variant_name.values, summary.status.values,
+                                        summary.inverted_triangles.values if "inverted_triangles" in summary
+                                        else np.zeros(len(names), int)) if st == "ok" and k == 0}
     L += ["| F̂ (MN) | quantity | the paper (its lattice) | shipped realisation | median [5 %, 95 %] over seeds | "
           "mean ± std | realisations |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for amp in amps:
         rows = {k: [] for k, _ in KINDS}
         final, shipped = [], None
         for v, n, rec in zip(todo, names, records):
-            if v.values.get(amp_key, amp) != amp or rec.status != "ok":
+            if v.values.get(amp_key, amp) != amp or n not in valid:
                 continue
             ds = read_dataset(runs / f"{n}.nc")
             c = event_counts(ds.event_from.values, ds.event_to.values, ds.event_element.values)

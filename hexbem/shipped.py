@@ -42,7 +42,7 @@ def shipped_cases() -> list[str]:
     """Names of the shipped cases (the directories with a ``case.toml``), sorted.
 
     >>> shipped_cases()[:2]
-    ['linear-N8', 'nonlinear-N12-1MN']
+    ['layer-N8-rigid-base', 'linear-N8']
     """
     root = cases_root()
     return sorted(p.name for p in root.iterdir() if (p / CASE_FILE).is_file())

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import boundary as bd
 from . import diagnostics as diag, geometry as geo, rheology as rh
 from .convolution import HistoryConvolution, ModalConvolution
 from .farfield import FarFieldInterface, finite_far_field_kernel, finite_far_field_modes
@@ -36,6 +37,28 @@ class UnsupportedCase(ValueError):
     """The case asks for something this version cannot run; the message says what."""
 
 
+def check_layered(case) -> None:
+    """:class:`UnsupportedCase` for what a layered medium (``[[medium.layers]]``) cannot run yet, with the
+    reason and what to set instead."""
+    lay = case.layering
+    if lay is None:
+        return
+    b = case.boundary
+    top = lay.layers[0].rows
+    if top is not None and case.lattice.N > top:
+        raise UnsupportedCase(f"[lattice] N = {case.lattice.N} reaches below the first layer ({top} rows): a near "
+                              f"field across a layer interface is not built yet; use N <= {top}")
+    if b.kind == "fixed":
+        raise UnsupportedCase("[boundary] kind = 'fixed' with [[medium.layers]]: the layered fixed reference "
+                              "is not built yet; use kind = 'bem'")
+    if b.far_field == "finite":
+        raise UnsupportedCase("[boundary] far_field = 'finite' is the regular half-plane lattice to a fixed edge; "
+                              "with [[medium.layers]] use far_field = 'half-plane' (the layered medium)")
+    if b.kernel == "recursive":
+        raise UnsupportedCase("[boundary] kernel = 'recursive' (the modal fit) is not available for "
+                              "[[medium.layers]] yet; set [boundary] kernel = \"direct\"")
+
+
 def build_dae(case, N_total: int | None = None, kernel=None):
     """The DAE of a case and the indices of the case's near-field particles and elements in it.
 
@@ -44,6 +67,7 @@ def build_dae(case, N_total: int | None = None, kernel=None):
     """
     b = case.boundary
     N = case.lattice.N
+    check_layered(case)
     if b.kind == "bem":
         lat = case.build_lattice()
         if kernel is None:
@@ -79,7 +103,8 @@ def build_dae(case, N_total: int | None = None, kernel=None):
             history.stabilization = b.stabilization
         else:
             history = HistoryConvolution(kernel, stabilization=b.stabilization)
-        boundary = FarFieldInterface(gamma=lat.gamma, rows=lat.gamma, far_mass=lat.far_mass_gamma,
+        far_mass = lat.far_mass_gamma if case.layering is None else bd.far_field_masses(N, case.layering)
+        boundary = FarFieldInterface(gamma=lat.gamma, rows=lat.gamma, far_mass=far_mass,
                                      history=history)
     else:
         free = np.flatnonzero(~lat.on_gamma)
@@ -99,6 +124,7 @@ def far_field_kernel(case, t_end: float | None = None, progress=None, store=None
     b = case.boundary
     t_end = case.time.end if t_end is None else t_end
     zeta = case.medium.damping_ratio
+    check_layered(case)
     if b.far_field == "finite" and b.kernel == "recursive":
         lam, vectors = finite_far_field_modes(case.lattice.N, b.far_field_N)
         mf = np.repeat(case.build_lattice().far_mass_gamma, 2)
@@ -240,6 +266,7 @@ def to_dataset(case, dae, lat, particles, elements, hist):
     first = diag.first_inversion(area, time)
     if first is not None:
         ds.attrs["interpenetration_warning"] = diag.interpenetration_warning(ds, *first, ds.attrs["inverted_triangles"])
+        ds.attrs["first_inversion_time"] = float(first[1])
     return select_variables(ds, case.output.variables)
 
 

@@ -10,6 +10,8 @@ coordinates are the varied keys (named as in the sweep file, e.g. ``"lattice.see
 - ``event_count(variant, transition)``: events by kind ("stick→slip", …);
 - ``element_slips``, ``element_locks`` ``(variant, element)``: how often each element went into slip, lock;
 - ``final_energy(variant, energy)``: the energies at the end;
+- ``inverted_triangles(variant)`` and ``first_inversion_time(variant)`` (NaN if none): runs in which particles
+  passed through each other, so that from then on the model is outside its validity (:mod:`hexbem.diagnostics`);
 
 and the statistics over ``statistics_over`` (default ``lattice.seed``) for every combination of the
 other varied keys (the ``group`` dimension, with those keys as coordinates ``group:<key>``): the mean,
@@ -107,9 +109,12 @@ def build_summary(spec, variants, runs_dir, names, attrs=None) -> xr.Dataset:
         counts = np.zeros((n_var, len(TRANSITIONS)), int)
         slips, locks = np.zeros((n_var, n_el), int), np.zeros((n_var, n_el), int)
         energy = np.full((n_var, len(ENERGIES)), np.nan)
+        inverted, t_inv = np.zeros(n_var, int), np.full(n_var, np.nan)
         for i, ds in enumerate(datasets):
             if ds is None:
                 continue
+            inverted[i] = int(ds.attrs.get("inverted_triangles", 0))
+            t_inv[i] = float(ds.attrs.get("first_inversion_time", np.nan))
             if rec_names and "receiver_displacement" in ds:
                 u = ds.receiver_displacement.values
                 m = min(len(t), u.shape[0])
@@ -136,6 +141,9 @@ def build_summary(spec, variants, runs_dir, names, attrs=None) -> xr.Dataset:
             element_slips=(("variant", "element"), slips, {"long_name": "events into slip of each element"}),
             element_locks=(("variant", "element"), locks, {"long_name": "events into lock of each element"}),
             final_energy=(("variant", "energy"), energy, {"units": "1", "long_name": "energies at the end"}),
+            inverted_triangles=("variant", inverted, {"long_name": "near-field triangles that were inverted"}),
+            first_inversion_time=("variant", t_inv, {"units": "1", "long_name": "time of the first inverted "
+                                                     "triangle (dimensionless; NaN: none)"}),
         )
     out = xr.Dataset({k: xr.Variable(*v) for k, v in data.items()},
                      coords={k: xr.Variable(*v) for k, v in coords.items()})

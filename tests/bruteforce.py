@@ -40,8 +40,13 @@ def _dofs(idx):
 def greens(s, zeta, source, receivers, L):
     """g_u(s) (len(receivers), 2, 2) of the patch: (s²M + (1 + 2ζs)K0) u = unit load at ``source``."""
     P = patch(L)
+    return _point_load(P, (s * s * P["M"] + (1 + 2 * zeta * s) * P["K"]).astype(complex).tocsr(), source, receivers)
+
+
+def _point_load(P, Z, source, receivers):
+    """Displacements (len(receivers), 2, 2) at ``receivers`` of Z u = unit load at ``source``, on P's free dofs."""
     fd = _dofs(P["free"])
-    Z = (s * s * P["M"] + (1 + 2 * zeta * s) * P["K"]).astype(complex).tocsr()[fd][:, fd].tocsc()
+    Z = Z[fd][:, fd].tocsc()
     where = -np.ones(2 * len(P["mn"]), dtype=np.int64)
     where[fd] = np.arange(len(fd))
     src = P["lookup"][tuple(source)]
@@ -82,3 +87,59 @@ def converged(func, L, dL=6):
     """``func(L + dL)`` and its relative change from ``func(L)`` (the brute force's self-convergence)."""
     a, b = func(L), func(L + dL)
     return b, float(np.abs(b - a).max() / np.abs(b).max())
+
+
+# --- a layered strip ---------------------------------------------------------------------------------
+
+@lru_cache(maxsize=8)
+def strip(layering, half_width: int, depth: int):
+    """Rectangular strip |x| ≤ half_width, rows 0 … bottom of a :class:`hexbem.layers.Layering`, assembled
+    layer by layer by the triangle rule (band n of triangles, rows n and n + 1, belongs to its layer).
+
+    The bottom row (the rigid base, or row ``depth`` for an unbounded last layer) and the particles at the
+    sides' last column are fixed. Returns particles, lookup, triangles, their layer, per-layer K0 and M, and
+    the free particle indices.
+    """
+    bottom = layering.depth if layering.rigid else depth
+    mn = np.array([(m, n) for n in range(bottom + 1) for m in range(-2 * half_width - 1, 2 * half_width + 2)
+                   if (m + n) % 2 == 0 and abs(m) <= 2 * half_width])
+    tri = geo.triangles_within(mn)
+    layer = layering.band_layer(bottom)[mn[tri, 1].min(axis=1)]
+    pos = geo.regular_position(mn)
+    K = [stiffness_matrix(pos, tri[layer == k], n_particles=len(mn)) for k in range(len(layering.layers))]
+    M = [mass_matrix(tri[layer == k], len(mn)) for k in range(len(layering.layers))]
+    free = np.flatnonzero((mn[:, 1] < bottom) & (np.abs(mn[:, 0]) < 2 * half_width - 1))
+    lookup = {tuple(p): i for i, p in enumerate(mn.tolist())}
+    return dict(mn=mn, tri=tri, layer=layer, K=K, M=M, free=free, lookup=lookup)
+
+
+def layered_dynamic_stiffness(s, layering, K, M):
+    """Σ_k e_k (1 + 2ζ′_k s) K_k + s² r_k M_k: the damped dynamic stiffness, straight from each layer's
+    E, ρ and ζ (ζ′ = ζ √(r/e), hexbem.layers)."""
+    Z = 0
+    for L, Kk, Mk in zip(layering.layers, K, M):
+        Z = Z + L.stiffness * (1 + 2 * L.damping_ratio * np.sqrt(L.density / L.stiffness) * s) * Kk \
+            + s * s * L.density * Mk
+    return Z.astype(complex).tocsr()
+
+
+def layered_greens(s, layering, source, receivers, half_width, depth):
+    """g_u(s) (len(receivers), 2, 2) of the layered strip for a unit load at ``source``."""
+    P = strip(layering, half_width, depth)
+    return _point_load(P, layered_dynamic_stiffness(s, layering, P["K"], P["M"]), source, receivers)
+
+
+def layered_far_field_stiffness(s, layering, N, half_width, depth):
+    """χ(s) of the layered strip: the Schur complement of its far-field triangles onto Γ of dimension N."""
+    P = strip(layering, half_width, depth)
+    mn, tri = P["mn"], P["tri"]
+    far = ~geo.in_near_field(mn, N)[tri].all(axis=1)
+    K = [stiffness_matrix(geo.regular_position(mn), tri[far & (P["layer"] == k)], n_particles=len(mn))
+         for k in range(len(layering.layers))]
+    M = [mass_matrix(tri[far & (P["layer"] == k)], len(mn)) for k in range(len(layering.layers))]
+    Z = layered_dynamic_stiffness(s, layering, K, M)
+    gam = [P["lookup"][p] for p in geo.interface(N)]
+    inner = np.setdiff1d(P["free"], np.flatnonzero(geo.in_near_field(mn, N)))
+    g, e = _dofs(gam), _dofs(inner)
+    X = spl.splu(Z[e][:, e].tocsc()).solve(Z[g][:, e].T.toarray())
+    return Z[g][:, g].toarray() - Z[g][:, e] @ X

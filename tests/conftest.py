@@ -14,9 +14,14 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 # temporary directory, never the user's cache (set, not setdefault: a HEXBEM_CACHE_DIR of the user's own
 # must not receive test entries either). Shared by the tests, so a far field is computed once per session;
 # a test that counts computations takes its own empty store (the fixture ``private_store``).
-_SESSION_STORE = tempfile.mkdtemp(prefix="hexbem-test-store-")
+# Under pytest-xdist the workers inherit the controller's environment, so they all share its store (the
+# store's own locks make concurrent use safe, tests/test_cache.py) and the controller removes it at the end.
+_SESSION_STORE = os.environ.get("HEXBEM_TEST_SESSION_STORE")
+if _SESSION_STORE is None:
+    _SESSION_STORE = tempfile.mkdtemp(prefix="hexbem-test-store-")
+    os.environ["HEXBEM_TEST_SESSION_STORE"] = _SESSION_STORE
+    atexit.register(shutil.rmtree, _SESSION_STORE, ignore_errors=True)
 os.environ["HEXBEM_CACHE_DIR"] = _SESSION_STORE
-atexit.register(shutil.rmtree, _SESSION_STORE, ignore_errors=True)
 
 
 @pytest.fixture

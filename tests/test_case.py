@@ -9,7 +9,8 @@ import pytest
 from hexbem.case import CaseError, load_case, reference
 
 CASES = Path(__file__).resolve().parents[1] / "cases"
-SHIPPED = ["linear-N8", "nonlinear-N8-1MN", "nonlinear-N8-2MN", "nonlinear-N12-1MN", "nonlinear-N12-2MN"]
+SHIPPED = ["linear-N8", "nonlinear-N8-1MN", "nonlinear-N8-2MN", "nonlinear-N12-1MN", "nonlinear-N12-2MN",
+           "layer-N8-rigid-base", "two-layers-N8"]
 
 
 @pytest.mark.parametrize("name", SHIPPED)
@@ -17,7 +18,8 @@ def test_shipped_cases_load(name):
     case = load_case(CASES / name)
     assert case.name == name
     text = (CASES / name / "case.toml").read_text()
-    assert "Section 4." in text.split("[medium]")[0]   # each carries its comment block on the paper
+    head = text.split("[medium]")[0]                     # each carries its comment block on the paper
+    assert "Section 4." in head or "Section 5" in head
 
 
 def test_shipped_values():
@@ -75,6 +77,21 @@ BAD = [
      r"weak_clusters\[0\]\] .*center = \[x, z\] and radius"),
     ("[nonlinearity]\n[[nonlinearity.weak_clusters]]\nfactr = 0.1\n", r"unknown key 'factr'; did you mean 'factor'"),
     ("[lattice\nN = 8\n", r"not valid TOML"),
+    # A layered medium ([[medium.layers]]).
+    ("[medium]\nbase = \"rigid\"\n", r"base = 'rigid' needs \[\[medium.layers\]\] above it"),
+    ("[medium]\nbase = \"bedrock\"\n", r"base = 'bedrock' is not allowed; choose one of 'none', 'rigid'"),
+    ("[[medium.layers]]\nrows = 0\n", r"\[medium.layers\[0\]\] rows = 0 is out of range; it must be >= 1"),
+    ("[[medium.layers]]\nrows = 2.5\n", r"\[medium.layers\[0\]\] rows must be an integer"),
+    ("[[medium.layers]]\nrows = 9\nyoungs_modulus = 0.0\n[[medium.layers]]\n",
+     r"\[medium.layers\[0\]\] youngs_modulus = 0.0 is out of range; it must be > 0"),
+    ("[[medium.layers]]\nrows = 9\n[[medium.layers]]\ndensity = -1.0\n", r"\[medium.layers\[1\]\] density = -1.0"),
+    ("[[medium.layers]]\nthickness = 3\n", r"\[medium.layers\[0\]\]: unknown key 'thickness'"),
+    ("[[medium.layers]]\n[[medium.layers]]\nrows = 4\n", r"layers\[0\]\] needs rows: only the last layer may omit"),
+    ("[medium]\nbase = \"rigid\"\n[[medium.layers]]\n", r"layers\[0\]\] needs rows: base = 'rigid' lies under"),
+    ("[[medium.layers]]\nrows = 20\n", r"rows = 20: with base = 'none' the last layer extends without end"),
+    ("[medium]\nbase = \"rigid\"\n[[medium.layers]]\nrows = 8\n",
+     r"\[lattice\] N = 8 reaches the rigid base \(row 8.*N <= 7"),
+    ("[medium]\nlayers = 3\n", r"\[medium\] layers must be an array of tables"),
 ]
 
 
@@ -85,6 +102,41 @@ def test_errors_name_file_and_key(tmp_path, text, message):
         load_case(d)
     msg = str(info.value)
     assert str(d / "case.toml") in msg and "\n" not in msg
+
+
+def test_layers_take_the_medium_defaults_and_the_top_layer_sets_the_units(tmp_path):
+    d = write(tmp_path, "[medium]\ndensity = 1800.0\nbase = \"rigid\"\n[[medium.layers]]\nrows = 10\n"
+                        "youngs_modulus = 10e6\n[[medium.layers]]\nrows = 6\ndensity = 2700.0\n")
+    case = load_case(d)
+    lay = case.layering
+    assert lay.depth == 16 and lay.rigid and len(lay.layers) == 2
+    # The top layer (ρ from [medium], its own E) defines the units; the second has [medium]'s E = 20 MPa.
+    assert case.medium.density == 1800.0 and case.medium.youngs_modulus == 10e6
+    assert lay.layers[1].density == pytest.approx(2700 / 1800) and lay.layers[1].stiffness == pytest.approx(2.0)
+    assert case.layers_si[1] == {"rows": 6, "density": 2700.0, "youngs_modulus": 20e6, "damping_ratio": 0.2}
+    # No layers: the half-plane, exactly as before.
+    assert load_case(write(tmp_path, "")).layering is None
+
+
+def test_info_prints_the_layers(tmp_path):
+    d = write(tmp_path, "[medium]\nbase = \"rigid\"\n[[medium.layers]]\nrows = 8\n[[medium.layers]]\nrows = 8\n"
+                        "youngs_modulus = 80e6\n")
+    proc = subprocess.run([sys.executable, "-m", "hexbem.cli", "info", str(d)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    assert "2 layers (8, 8 rows) on a rigid base" in out
+    # Layer 2 at 4E: c_S doubles to 126.5 m/s (2·√(μ/ρ), μ = E/2.5), 0.7071 in the top layer's ℓω0.
+    assert "E = 8e+07 Pa (4)" in out and "c_S = 126.5 m/s (0.7071)" in out
+    assert "rigid base      row 16 (2.771 m) fixed; first cut-offs" in out
+    assert "not proportional" in out
+
+
+def test_run_refuses_what_a_layered_medium_cannot_run_yet(tmp_path):
+    d = write(tmp_path, "[medium]\nbase = \"rigid\"\n[[medium.layers]]\nrows = 12\n[lattice]\nN = 4\n")
+    proc = subprocess.run([sys.executable, "-m", "hexbem.cli", "run", str(d), "--quiet"], capture_output=True, text=True)
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
+    assert "kernel = 'recursive'" in proc.stderr and 'kernel = "direct"' in proc.stderr
+    assert not (d / "results").exists()
 
 
 def test_missing_case(tmp_path):

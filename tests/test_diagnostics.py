@@ -180,6 +180,11 @@ def test_inverted_triangles_warn(tmp_path):
     text = ds.attrs["interpenetration_warning"]
     assert "passed through each other" in text and "outside its validity" in text and "\n" not in text
     assert text.startswith(f"{ds.attrs['inverted_triangles']} triangle")
+    # The first inversion comes no later than the deepest point of any inverted triangle, and after the start.
+    t_first = ds.attrs["first_inversion_time"]
+    inverted = ds.triangle_min_area_ratio.values < 0
+    assert 0 < t_first <= ds.triangle_min_area_time.values[inverted].min()
+    assert f"at t = {t_first:g} " in text
 
 
 def test_cli_warns_on_energy_tolerance_even_quiet(tmp_path):

@@ -12,6 +12,9 @@ directions. Each run is checked against physics that does not depend on how hexb
 """
 
 import collections
+import multiprocessing
+import types
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 import pytest
@@ -66,14 +69,20 @@ AMPLITUDES = [1.0e6, 2.0e6, 3.0e6, 4.0e6]
 DIRECTIONS = [(0.0, 1.0), (1.0, 0.0), (0.6, 0.8)]
 
 
+def _simulated(directory):
+    """(dataset, what of the history the tests read) of the case in ``directory``, in a worker process."""
+    ds, hist = simulate(load_case(directory))
+    return ds, types.SimpleNamespace(complete=hist.complete, message=hist.message)
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
-    out = {}
-    for amp in AMPLITUDES:
-        for dr in DIRECTIONS:
-            case = _case(tmp_path_factory.mktemp("lock"), amplitude=amp, direction=dr)
-            out[(amp, dr)] = (case, *simulate(case))
-    return out
+    # The twelve runs are independent: two worker processes (the machine's two cores) halve the wall time.
+    cases = {(amp, dr): _case(tmp_path_factory.mktemp("lock"), amplitude=amp, direction=dr)
+             for amp in AMPLITUDES for dr in DIRECTIONS}
+    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        done = dict(zip(cases, pool.map(_simulated, [c.directory for c in cases.values()])))
+    return {key: (cases[key], *done[key]) for key in cases}
 
 
 # The twelve runs of the matrix take about a minute: behind the `slow` marker, which CI still runs.

@@ -484,7 +484,7 @@ def _check_realisations(text, out):
     section = text.split("## Realisations", 1)[1].split("\n## ", 1)[0]
     summary = read_dataset(out / "realisations" / "summary.nc")
     assert summary.sizes["variant"] == 4
-    ok = summary.status.values == "ok"
+    ok = (summary.status.values == "ok") & (summary.inverted_triangles.values == 0)
     for amp in (1, 2):
         member = ok & (summary["load.amplitude"].values == amp * 1e6)
         events = summary.event_count.values[member].sum(axis=1)

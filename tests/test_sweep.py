@@ -7,6 +7,7 @@ import sys
 import threading
 import time
 import tomllib
+import types
 
 import numpy as np
 import pytest
@@ -145,6 +146,24 @@ def test_summary_and_statistics(swept):
         hexbem.open_results(engine.path(v)).event_to.values == 2].tolist()) for v in todo[3:]]
     e = next(iter(locked[0] | locked[1] | locked[2]))
     assert float(s.lock_probability.sel(group=1, element=e)) == pytest.approx(sum(e in x for x in locked) / 3)
+    assert list(s.inverted_triangles.values) == [hexbem.open_results(engine.path(v)).attrs["inverted_triangles"]
+                                                 for v in todo]
+
+
+def test_realisations_name_the_interpenetrated_seeds():
+    import xarray as xr
+
+    from hexbem.realisations import _interpenetrated
+
+    s = xr.Dataset({"status": ("variant", np.array(["ok", "ok", "failed", "ok"], dtype=object)),
+                    "inverted_triangles": ("variant", [0, 3, 2, 1]),
+                    "first_inversion_time": ("variant", [np.nan, 9.71, 4.0, np.nan])},
+                   coords={"lattice.seed": ("variant", [4, 18, 7, 9]),
+                           "load.amplitude": ("variant", [2e6, 2e6, 2e6, 1e6]),
+                           "variant_name": ("variant", np.array(list("abcd"), dtype=object))})
+    spec = types.SimpleNamespace(statistics_over="lattice.seed")
+    # The failed variant is reported among the failures, not here; an old file without the time has none.
+    assert _interpenetrated(s, spec) == ["seed 18 at 2 MN (from t = 9.71)", "seed 9 at 1 MN"]
 
 
 def test_a_failing_variant_is_recorded_and_the_rest_complete(tmp_path):
