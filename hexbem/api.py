@@ -113,7 +113,8 @@ def laplace_response(case: Case, s, receivers=None) -> np.ndarray:
                                 "solves the half-plane far field (or kind = 'fixed')")
             lat = case.build_lattice()
             for load in loads:
-                out += bkv_response(s, lat, load.particle, load.direction, load.laplace, receivers, zeta=zeta)
+                out += bkv_response(s, lat, load.particle, load.direction, load.laplace, receivers, zeta=zeta,
+                                    medium=case.layering)
         else:
             out = _fixed_response(case, s, receivers, loads)
     except ValueError as exc:
@@ -127,7 +128,7 @@ def _fixed_response(case, s, receivers, loads) -> np.ndarray:
 
     from .assembly import lattice_matrices
 
-    lat = case.build_lattice(case.boundary.fixed_N)
+    lat = case.reference_lattice()
     M, C, K = lattice_matrices(lat, case.medium.damping_ratio)
     free = np.flatnonzero(~lat.on_gamma)
     dofs = (2 * free[:, None] + np.arange(2)).ravel()

@@ -80,8 +80,16 @@ def stiffness_matrix(position: np.ndarray, triangles: np.ndarray, edge_factor: n
 def lattice_matrices(lattice, zeta: float):
     """(M, C, K) of a :class:`~hexbem.lattice.Lattice` near field (dimensionless, sparse CSR).
 
-    C = 2ζ K because every element, weak or not, has C_e / K_e = 2ζ (in units of 1/ω0).
+    C = 2ζ K because every element, weak or not, has C_e / K_e = 2ζ (in units of 1/ω0). A layered lattice
+    (``lattice.layer_weights``, :func:`hexbem.lattice.build_layered_reference`) weighs each triangle by its
+    layer instead: r in M, e in K and 2ζ′e in C (``zeta`` unused).
     """
+    edge = lattice.factor[lattice.edge_bond]
+    if lattice.layer_weights is not None:
+        r, e, d = lattice.layer_weights
+        M = sp.diags(np.repeat(lattice.mass, 2)).tocsr()
+        return (M, stiffness_matrix(lattice.position, lattice.triangles, edge * d[:, None]),
+                stiffness_matrix(lattice.position, lattice.triangles, edge * e[:, None]))
     M = mass_matrix(lattice.triangles, lattice.n_particles)
-    K = stiffness_matrix(lattice.position, lattice.triangles, lattice.factor[lattice.edge_bond])
+    K = stiffness_matrix(lattice.position, lattice.triangles, edge)
     return M, (2.0 * zeta) * K, K

@@ -167,4 +167,23 @@ Figures to reproduce, by number:
 - The paper's counts for comparison (its own lattice): 18 elements with
   events, 50 events in all (19 into lock, 19 lock→stick, 6 stick→slip,
   6 slip→stick).
+
+## 7. Layered media (hexbem.layers)
+
+The paper's Section 5 names the alternative to the half-plane, a finite far field with a fixed
+bottom. hexbem's layered medium follows the triangle rule of §3 to the letter:
+
+- layers are listed from the surface down; the band of triangles between rows n and n + 1
+  belongs to the layer that holds that band, so a particle on an interface row takes half its
+  mass from each side and an element along it half its stiffness and damping from each side;
+- the top layer sets the units of §1; a layer is carried as r = ρ/ρ_top, e = E/E_top and its
+  own damping ratio ζ (its C_e over its own C_crit), so its half bond acts as
+  (e/6)(1 + 2ζ′s) with ζ′ = ζ √(r/e);
+- the correspondence principle of §4 holds only when ζ′ is the same in every layer (equal
+  C_e/K_e). Equal damping *ratios* in layers of different stiffness are not proportional;
+  then β(s) is computed in s directly, for Re s > 0 (the Bromwich line), where every
+  layered medium's Green's function is defined;
+- a rigid base fixes the row under the last layer; Γ must lie above it. Without a base the
+  last layer extends without end and closes the chain by its decaying modes, as the
+  half-plane does.
 """

@@ -86,7 +86,7 @@ def halfplane_response(s, source, direction, load_transform, receivers, zeta: fl
 
 
 def bkv_response(s, lattice, load_particle, load_direction, load_transform, receivers, zeta: float = 0.2,
-                 tol: float = 1e-12, closure: str = "eq44") -> np.ndarray:
+                 tol: float = 1e-12, closure: str = "eq44", medium=None) -> np.ndarray:
     """Laplace-domain displacements of the linear BKV near field with the boundary equation (44).
 
     Parameters
@@ -100,6 +100,8 @@ def bkv_response(s, lattice, load_particle, load_direction, load_transform, rece
     zeta : damping ratio of near and far field.
     tol : accuracy of β(s) (see :func:`hexbem.boundary.compliance`).
     closure : "eq44" (Γ rows ũ_Γ + β Z_N[Γ, :] ũ = β F̃_Γ) or "chi" (χ(s) added on the Γ block).
+    medium : a layered far field (:class:`hexbem.layers.Layering`, Re s > 0) under a near field in its top
+        layer (whose damping ratio must then be ``zeta``), or None for the half-plane.
 
     Returns shape s.shape + (len(receivers), 2).
 
@@ -114,7 +116,12 @@ def bkv_response(s, lattice, load_particle, load_direction, load_transform, rece
         raise ValueError(f"closure must be 'eq44' or 'chi', got {closure!r}")
     z = gr.check_zeta(zeta)
     s = np.asarray(s, dtype=complex)
-    gr.check_laplace_parameter(s, z, w_max=gr.W_MAX_INTERFACE)
+    if medium is None:
+        gr.check_laplace_parameter(s, z, w_max=gr.W_MAX_INTERFACE)
+        far = dict(zeta=z, tol=tol)
+    else:
+        gr.check_medium(medium, z)
+        far = dict(tol=tol, medium=medium)
     d = _direction(load_direction)
     geo.check_particle(*load_particle, what="load particle")
     try:
@@ -135,10 +142,10 @@ def bkv_response(s, lattice, load_particle, load_direction, load_transform, rece
         f[2 * iload:2 * iload + 2] = d * F[idx]
         if closure == "chi":
             A = Z.copy()
-            A[np.ix_(gdofs, gdofs)] += bd.stiffness(sk, lattice.N, zeta=z, tol=tol)
+            A[np.ix_(gdofs, gdofs)] += bd.stiffness(sk, lattice.N, **far)
             rhs = f
         else:
-            beta = bd.compliance(sk, lattice.N, zeta=z, tol=tol)
+            beta = bd.compliance(sk, lattice.N, **far)
             A = Z.copy()
             A[gdofs] = beta @ Z[gdofs]
             A[gdofs, gdofs] += 1.0

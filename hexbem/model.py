@@ -624,6 +624,9 @@ def _csc_coords(m: sp.csc_matrix):
 
 
 def element_constants(lattice, zeta: float):
-    """K_e and C_e of every element of a lattice: fraction × weak factor × (1/3, 2ζ/3) (hexbem.conventions §1, §3)."""
+    """K_e and C_e of every element of a lattice: fraction × weak factor × (1/3, 2ζ/3) (hexbem.conventions §1, §3);
+    in a layered lattice (:func:`hexbem.lattice.build_layered_reference`) × (e, 2ζ′e) of the element's layers."""
     k = lattice.fraction * lattice.factor * ELEMENT_STIFFNESS
+    if lattice.damping is not None:
+        return k * lattice.stiffness_ratio, k * lattice.damping
     return k, 2.0 * zeta * k

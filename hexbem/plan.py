@@ -58,12 +58,15 @@ class Plan:
     #: (0: no section)
     realisations: int = 32
     realisations_case: str = "nonlinear-N8-2MN"
+    #: the section "Layered far field" (hexbem.layeredstudy), and the width of its fixed reference on the base
+    layered: bool = True
+    fixed_N_layered: int = 100
 
 
 def quick_plan() -> Plan:
     """N = 4 vs 6, fixed lattice 16, t = 30, 40 frequencies; a weak cluster that fits inside N = 4."""
     return Plan(mode="quick", t_end=30.0, N_small=4, N_large=6, fixed_N=16, fixed_N_nonlinear=16,
-                receivers=((0, 0), (4, 2)), n_omega=40, confined=("1 MN",), realisations=4,
+                receivers=((0, 0), (4, 2)), n_omega=40, confined=("1 MN",), realisations=4, fixed_N_layered=24,
                 nonlinear_overrides={"lattice": {"match_N": 4}, "nonlinearity": {"weak_clusters": [
                     {"center": [-1.0, 1.7], "radius": 0.9, "factor": 0.2}]}})
 

@@ -26,15 +26,18 @@ if TYPE_CHECKING:
     from .runner import RunResult
 
 
-def laplace_comparison(case, N: int, receivers, omega, progress=None) -> dict:
-    """F̃(iΩ), and ũ(iΩ) at ``receivers`` of the half-plane and of the linear BKV near field of dimension
-    ``N`` with the boundary equation (44): arrays ``pulse`` (n,), ``half`` and ``bkv`` (n, R, 2)."""
+def laplace_comparison(case, N: int, receivers, omega, progress=None, sigma: float = 0.0) -> dict:
+    """F̃(s), and ũ(s) at ``receivers`` of the medium (the half-plane, or the case's layered medium) and of the
+    linear BKV near field of dimension ``N`` with the boundary equation (44), at s = σ + iΩ: arrays ``pulse``
+    (n,), ``half`` and ``bkv`` (n, R, 2). A layered medium needs σ > 0 (its Green's function is computed on
+    Re s > 0)."""
     from . import laplace
     from .lattice import build_lattice
 
-    s = 1j * np.asarray(omega, float)
+    s = float(sigma) + 1j * np.asarray(omega, float)
     pulse = case.pulse()
-    zeta = case.medium.damping_ratio
+    lay = case.layering
+    far = dict(zeta=case.medium.damping_ratio) if lay is None else dict(medium=lay)
     lat = build_lattice(N)
     half = np.empty((len(s), len(receivers), 2), complex)
     bkv = np.empty_like(half)
@@ -42,9 +45,9 @@ def laplace_comparison(case, N: int, receivers, omega, progress=None) -> dict:
     for k in range(0, len(s), chunk):
         sl = slice(k, k + chunk)
         half[sl] = laplace.halfplane_response(s[sl], case.load.particle, case.load.direction, pulse.laplace,
-                                              receivers, zeta=zeta)
+                                              receivers, **far)
         bkv[sl] = laplace.bkv_response(s[sl], lat, case.load.particle, case.load.direction, pulse.laplace,
-                                       receivers, zeta=zeta)
+                                       receivers, zeta=case.medium.damping_ratio, medium=lay)
         if progress:
             progress(min(k + chunk, len(s)), len(s))
     return {"omega": np.asarray(omega, float), "pulse": pulse.laplace(s), "half": half, "bkv": bkv}
@@ -73,7 +76,8 @@ class Unavailable(RuntimeError):
 
 
 def halfplane_reference(case, t, receivers, tol: float = 1e-10, progress=None) -> dict:
-    """The half-plane's displacement at ``receivers`` for the case's load by inverse Laplace transform
+    """The half-plane's (or the case's layered medium's) displacement at ``receivers`` for the case's load by
+    inverse Laplace transform
     (:func:`hexbem.halfplane.time_response`, de Hoog), on the times ``t`` (t = 0 is set to rest): ``values``
     (len(t), R, 2) and ``error`` (its own estimate, max error / max|u|). Raises :class:`Unavailable`
     without the module."""
@@ -89,8 +93,9 @@ def halfplane_reference(case, t, receivers, tol: float = 1e-10, progress=None) -
     values = np.zeros((len(t), len(receivers), 2))
     kwargs = {"progress": progress} if progress else {}
     try:
+        medium = dict(zeta=case.medium.damping_ratio) if case.layering is None else dict(medium=case.layering)
         res = fn(case.load.particle, case.load.direction, case.pulse(), [tuple(r) for r in receivers], t[pos],
-                 zeta=case.medium.damping_ratio, tol=tol, method="dehoog", **kwargs)
+                 tol=tol, method="dehoog", **medium, **kwargs)
     except (TypeError, NotImplementedError) as exc:
         raise Unavailable(f"hexbem.halfplane.time_response could not be used: {exc}") from None
     values[pos] = np.asarray(res.values, float)

@@ -235,7 +235,7 @@ def convergence_section(plan: Plan, far_field: str, ref_name: str, window, rows,
 
 def render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fig8, fig9, lin_rows, nl_rows, figs_nl,
            figs13, fig14, ev_rows, kern_rows, conv_text, runner, large_t, wall, same_system, nl_notes=(),
-           perm_rows=(), perm_spacing=None, realisations_text="") -> str:
+           perm_rows=(), perm_spacing=None, realisations_text="", layered_text="") -> str:
     """The page: the headline numbers of ``rep``, then the sections (Laplace domain, linear time domain, nonlinear
     response with its events and permanent displacement, energy balance and kernels, convergence study) from
     their rows and figures, and how to reproduce it."""
@@ -327,6 +327,8 @@ def render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fig
     L += [""] + figs13 + [fig14]
     if realisations_text:
         L += ["## Realisations", "", realisations_text]
+    if layered_text:
+        L += ["## Layered far field", "", layered_text]
     L += ["## Energy balance and kernels", "",
           "Energy-balance residual max|W − (E_kin + E_stored + dissipated + radiated)| / max|W| of every run "
           "(the attribute `energy_balance_residual`; `python -m hexbem.validate summary RUN.nc` prints it).", "",

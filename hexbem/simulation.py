@@ -49,8 +49,7 @@ def check_layered(case) -> None:
         raise UnsupportedCase(f"[lattice] N = {case.lattice.N} reaches below the first layer ({top} rows): a near "
                               f"field across a layer interface is not built yet; use N <= {top}")
     if b.kind == "fixed":
-        raise UnsupportedCase("[boundary] kind = 'fixed' with [[medium.layers]]: the layered fixed reference "
-                              "is not built yet; use kind = 'bem'")
+        return
     if b.far_field == "finite":
         raise UnsupportedCase("[boundary] far_field = 'finite' is the regular half-plane lattice to a fixed edge; "
                               "with [[medium.layers]] use far_field = 'half-plane' (the layered medium)")
@@ -73,7 +72,7 @@ def build_dae(case, N_total: int | None = None, kernel=None):
         if kernel is None:
             kernel = far_field_kernel(case)
     else:
-        lat = case.build_lattice(N_total or b.fixed_N)
+        lat = case.reference_lattice(N_total or b.fixed_N)
     zeta = case.medium.damping_ratio
     K_e, C_e = element_constants(lat, zeta)
     inside_p = geo.in_near_field(lat.mn, N)

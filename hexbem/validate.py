@@ -84,6 +84,7 @@ from .results import read_dataset  # noqa: E402
 from .runner import Runner, progress_bar  # noqa: E402
 from .shipped import cases_root  # noqa: E402
 from .study import LinearRuns, NonlinearRuns, Study  # noqa: E402
+from .layeredstudy import layered_section  # noqa: E402
 from .linearstudy import linear_time_domain  # noqa: E402
 from .nonlinearstudy import (confined_rows, nonlinear_figures, nonlinear_notes, nonlinear_rows,  # noqa: E402
                              nonlinear_runs)
@@ -141,6 +142,7 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
         stage("realisations")
         real_text = (realisations_section(plan, runner, out, cases_dir, far_field, progress)
                      if plan.realisations else "")
+        layered_text = layered_section(s, lin) if plan.layered else ""
 
         stage("convergence")
         conv_text = convergence_study(s, lin) if plan.convergence else ""
@@ -149,7 +151,8 @@ def validate(out="validation/report", quick: bool = False, progress: bool = True
         ev_rows, perm_rows, perm_spacing, kern_rows = _run_tables(s, lin, nl)
         text = render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, s.lrec, fig7, fig8, lin.fig9, lin.rows,
                       nl.rows, figs_nl, figs13, fig14, ev_rows, kern_rows, conv_text, runner, large_t,
-                      time.perf_counter() - wall0, s.same_system, nl.notes, perm_rows, perm_spacing, real_text)
+                      time.perf_counter() - wall0, s.same_system, nl.notes, perm_rows, perm_spacing, real_text,
+                      layered_text)
         readme = write_text(out / "README.md", text)
     finally:
         runner.close()
@@ -331,7 +334,7 @@ def _cmd_laplace(args) -> int:
     case = load_case(args.case)
     omega = np.linspace(float(args.omega[0]), float(args.omega[1]), int(args.omega[2]))
     receivers = _parse_receivers(args.receivers)
-    r = laplace_comparison(case, args.N or case.lattice.N, receivers, omega)
+    r = laplace_comparison(case, args.N or case.lattice.N, receivers, omega, sigma=args.sigma)
     errors = laplace_errors(r["bkv"], r["half"], receivers)
     for rec in receivers:
         for c, comp in enumerate("xz"):
@@ -355,11 +358,12 @@ def main(argv=None) -> int:
     p = sub.add_parser("summary", help="events by transition and energy-balance residual of a results file")
     p.add_argument("file")
     p.set_defaults(func=_cmd_summary)
-    p = sub.add_parser("laplace", help="Laplace-domain BKV vs half-plane at s = iΩ")
+    p = sub.add_parser("laplace", help="Laplace-domain BKV vs half-plane (or the case's layers) at s = σ + iΩ")
     p.add_argument("case")
     p.add_argument("--N", type=int, help="near-field dimension (default the case's)")
     p.add_argument("--receivers", nargs="+", default=["0,0", "8,4"])
     p.add_argument("--omega", nargs=3, default=["0.02", "2", "200"], metavar=("MIN", "MAX", "COUNT"))
+    p.add_argument("--sigma", type=float, default=0.0, help="Re s (default 0; a layered medium needs > 0)")
     p.set_defaults(func=_cmd_laplace)
     from .cli import dispatch
 

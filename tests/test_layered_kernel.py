@@ -95,26 +95,53 @@ def test_a_rigid_base_below_the_near_field_is_refused():
         compute_layered_kernel(4, Layering((Layer(4),), base="rigid"), t_end=1.0)
 
 
-def test_linear_run_on_a_layer_against_the_inverse_laplace_reference(tmp_path, private_store):
+LINEAR = {"medium": {"base": "rigid", "layers": [{"rows": 4}, {"rows": 2, "youngs_modulus": 60e6}]},
+          "lattice": {"N": 3}, "nonlinearity": {"enabled": False, "geometry": "linear"},
+          "load": {"amplitude": 1e5, "frequency": 0.5}, "time": {"end": 45.0, "output_interval": 0.1},
+          "boundary": {"kernel": "direct"}, "output": {"receivers": [[0, 0], [3, 1]]}}
+
+
+@pytest.fixture(scope="module")
+def linear_bem(tmp_path_factory):
+    from hexbem.case import from_dict
+    from hexbem.simulation import simulate
+
+    case = from_dict(LINEAR, directory=tmp_path_factory.mktemp("layered"))
+    return case, *simulate(case)
+
+
+def test_linear_run_on_a_layer_against_the_inverse_laplace_reference(linear_bem):
     # The whole chain: a linear N = 3 near field on two layers (4 rows, then 2 rows at 3E) over a rigid base
     # at row 6, the layered kernel in the boundary equation, IDA — against the inverse Laplace transform of
     # the layered Green's function times the load (a different path: no kernel, no convolution, no IDA).
     # The P wave returns from the base within 2·5.2/0.61 = 17, so t ≤ 45 holds at least two reflections.
     # Measured 2.0e-6 (IDA's rtol 1e-8 dominates, as for the half-plane; N = 4 on 16 rows to t = 120:
     # 1.3e-6); the target is 1e-5.
-    from hexbem.case import from_dict
     from hexbem.halfplane import time_response_for_case
     from hexbem.metrics import relative_l2
-    from hexbem.simulation import simulate
 
-    case = from_dict({"medium": {"base": "rigid", "layers": [{"rows": 4}, {"rows": 2, "youngs_modulus": 60e6}]},
-                      "lattice": {"N": 3}, "nonlinearity": {"enabled": False, "geometry": "linear"},
-                      "load": {"amplitude": 1e5, "frequency": 0.5}, "time": {"end": 45.0, "output_interval": 0.1},
-                      "boundary": {"kernel": "direct"}, "output": {"receivers": [[0, 0], [3, 1]]}}, directory=tmp_path)
-    ds, hist = simulate(case)
+    case, ds, hist = linear_bem
     assert hist.complete
     ref = time_response_for_case(case)
     assert ref.params["estimate"] < 1e-8
     assert relative_l2(ds.receiver_displacement.values[1:], ref.values) <= 1e-5
     # and the energy balances with the layered far field's radiated (here: absorbed below) energy
     assert ds.attrs["energy_balance_residual"] < 1e-6
+
+
+def test_the_wide_fixed_reference_on_the_same_base(linear_bem):
+    # boundary.kind = "fixed": the same layers out to a fixed edge Γ_20, on the same rigid base (the lattice
+    # of hexbem.lattice.build_layered_reference, its triangles weighted by their layers). It is the layered
+    # medium until its side edges answer: 2·(17 − 1.5)ℓ / c_P(3E layer, 1.06) = 29, so t ≤ 25.
+    # Measured 1.4e-6 (IDA's tolerance on both runs; still 2.9e-6 on t ≤ 40); target 1e-5.
+    from hexbem.metrics import relative_l2
+    from hexbem.simulation import simulate
+
+    case, ds, _ = linear_bem
+    fixed = case.replace(boundary={"kind": "fixed", "fixed_N": 20}, time={"end": 25.0, "output_interval": 0.1})
+    lat = fixed.reference_lattice()
+    assert lat.mn[:, 1].max() == 6 and np.all(lat.on_gamma[lat.mn[:, 1] == 6])     # the base row is held
+    ref, hist = simulate(fixed)
+    assert hist.complete
+    n = ref.sizes["time"]
+    assert relative_l2(ds.receiver_displacement.values[:n], ref.receiver_displacement.values) <= 1e-5

@@ -457,7 +457,7 @@ def _tiny_plan() -> Plan:
                 receivers=((0, 0), (1, 1)), n_omega=3, omega=(0.3, 2.0), far_field="finite",
                 nonlinear_overrides={"lattice": {"match_N": 2}, "nonlinearity": {"weak_clusters": []}},
                 tolerances=((1e-8, 1e-12),), kernel_dts=(0.05,), stabilizations=(0.0, 1.0), ilt_tolerances=(),
-                confined=("1 MN",), realisations=2)
+                confined=("1 MN",), realisations=2, fixed_N_layered=6)
 
 
 def _stub_figures(monkeypatch, dpi=None, record=None):
@@ -498,6 +498,27 @@ def _check_realisations(text, out):
     assert "](realisations/events.png)" in section
 
 
+def _check_layered(text, out):
+    """The section "Layered far field": its bem-vs-fixed rows recomputed from the two results files with numpy
+    over the window each row states, the Laplace rows at the 1e-10 target, the nonlinear pair's rows."""
+    section = text.split("## Layered far field", 1)[1].split("\n## ", 1)[0]
+    a, b = (read_dataset(out / "runs" / f"{n}.nc") for n in ("layered-linear-bem", "layered-linear-fixed6"))
+    rows = [line for line in section.splitlines() if line.startswith("| linear: bem vs fixed N = 6")]
+    assert len(rows) == 2
+    for row in rows:
+        cells = [c.strip() for c in row.split("|")]
+        m, n = (int(v) for v in cells[3].strip("()").split(","))
+        t_last = float(cells[6].split("]")[0].split(",")[1])
+        ua, ub = (ds.displacement.values[:, int(np.flatnonzero((ds.m.values == m) & (ds.n.values == n))[0])]
+                  [ds.time.values <= t_last + 1e-9] for ds in (a, b))
+        assert float(cells[4]) == pytest.approx(np.linalg.norm(ua - ub) / np.linalg.norm(ub), rel=0.01), row
+        assert float(cells[4]) <= 1e-5
+    laplace = [line for line in section.splitlines() if line.startswith("| Laplace domain")]
+    assert len(laplace) == 2 and all(float(line.split("|")[4]) <= 1e-10 for line in laplace)
+    assert sum(line.startswith("| nonlinear 2 MN: N = 2 vs N = 3") for line in section.splitlines()) == 2
+    assert "](layered-receivers.png)" in section and (out / "layered-receivers.png").read_bytes()[:4] == b"\x89PNG"
+
+
 @pytest.fixture
 def counted(monkeypatch):
     calls = []
@@ -524,10 +545,12 @@ def test_quick_report_end_to_end_and_reuse(tmp_path, counted, capsys, monkeypatc
     # system) and the run without drift feedback (stabilization 0); the convergence points at the default
     # settings are the linear bem run itself and are not run again. The confined pair at 1 MN adds N = 3 confined
     # (direct), and N = 2 and N = 3 confined (recursive); its N = 2 direct run is the nonlinear bem run, reused.
-    # The realisations: the shipped sweep's first 2 seeds at 1 and 2 MN (4 runs of the sweep's case).
-    assert first == 14 + 4, counted
+    # The realisations: the shipped sweep's first 2 seeds at 1 and 2 MN (4 runs of the sweep's case). The
+    # layered far field: bem and fixed on two layers, the linear 16-row layer, the 2 MN pair N = 2 and N = 3.
+    assert first == 14 + 4 + 5, counted
     assert counted.count("nonlinear-N8-2MN") == 4
     _check_realisations(text, out)
+    _check_layered(text, out)
     assert "nonlinear-N3-1MN-confined-bem" in counted and "nonlinear-N2-1MN-bem" in counted
     # Confined to N = 2, the N = 3 model is the N = 2 model's system (same finite far field): they agree to
     # the solver's tolerance (rtol 1e-8 on a 2-time-unit run), far inside the 1e-3 target.
@@ -632,6 +655,7 @@ def test_code_change_invalidates(tmp_path, counted, monkeypatch):
     plan = _tiny_plan()
     plan.convergence = False
     plan.realisations = 0
+    plan.layered = False
     plan.n_omega = 2
     plan.nonlinear_cases = {k: v for k, v in plan.nonlinear_cases.items() if k[1] == "1 MN"}
     V.validate(out=tmp_path, plan=plan, progress=False)

@@ -3,7 +3,7 @@
 Usage::
 
     python validation/bench_run.py [--quick] [--t-end T] [--far-field half-plane|finite]
-                                   [--kernels direct recursive] [--cases ...] [--big]
+                                   [--kernels direct recursive] [--cases ...] [--N 8 12] [--big]
 
 For each case it runs the ``bem`` boundary with each far-field representation (``direct``: the
 sampled kernel and the history convolution; ``recursive``: the modal far field), and the same near
@@ -59,9 +59,12 @@ print(json.dumps({"wall": wall, "setup": setup, "marks": marks, "complete": hist
 """
 
 
-def run_one(case_name: str, boundary: str, t_end: float) -> dict:
+def run_one(case_name: str, boundary: str, t_end: float, N: int | None = None) -> dict:
     src = ROOT / "cases" / case_name
     text = (src / "case.toml").read_text()
+    if N is not None:
+        text = re.sub(r"(?m)^N = \d+.*$", f"N = {N}", text)
+        text = re.sub(r"(?m)^\[nonlinearity\]$", "[nonlinearity]\nradius = 8", text)
     text = re.sub(r'(?m)^kernel = "(direct|recursive)".*$', "", text)     # the variant sets its own
     text = re.sub(r'(?m)^kind = "bem".*$', boundary, text)
     with tempfile.TemporaryDirectory() as tmp:
@@ -81,6 +84,9 @@ def main(argv=None) -> int:
     parser.add_argument("--far-field", default="half-plane", choices=("half-plane", "finite"))
     parser.add_argument("--cases", nargs="+", default=None, help="case names under cases/")
     parser.add_argument("--big", action="store_true", help="add the big fixed lattice (fixed_N = 45)")
+    parser.add_argument("--N", nargs="+", type=int, default=None,
+                        help="run each case at these near-field dimensions instead of its own (its nonlinearity "
+                             "then stays confined to N = 8, as in the report's same-system pairs)")
     parser.add_argument("--kernels", nargs="+", default=None, choices=("direct", "recursive"),
                         help="far-field representations to time (default both; recursive only for N = 24)")
     args = parser.parse_args(argv)
@@ -99,8 +105,10 @@ def main(argv=None) -> int:
           + " | wall per unit t: " + ", ".join(f"[{a:g}, {b:g}]" for a, b in zip([0.0] + marks[:-1], marks))
           + " (s) | steps | events | Jacobians | energy residual | peak RSS (MB) |")
     print("| --- " * (10 + len(marks)) + "|")
-    for name in cases:
-        N = int(name.split("-N")[1].split("-")[0])
+    runs = [(name, None) for name in cases] if not args.N else [(name, N) for name in cases for N in args.N]
+    for name, N_set in runs:
+        N = N_set or int(name.split("-N")[1].split("-")[0])
+        label_case = name if N_set is None else f"{name} at N = {N}"
         far = f'far_field = "{args.far_field}"' + (f"\nfar_field_N = {2 * N}" if args.far_field == "finite" else "")
         kernels = args.kernels or (["recursive"] if N >= 24 else ["direct", "recursive"])
         variants = [(f"bem {args.far_field}, {k}", f'kind = "bem"\n{far}\nkernel = "{k}"') for k in kernels]
@@ -109,19 +117,19 @@ def main(argv=None) -> int:
             variants.append(("big fixed N = 45", 'kind = "fixed"\nfixed_N = 45'))
         walls = {}
         for label, boundary in variants:
-            r = run_one(name, boundary, t_end)
+            r = run_one(name, boundary, t_end, N_set)
             walls[label] = r["wall"]
             at = [r["marks"].get(str(m)) for m in marks[:-1]] + [r["wall"]]
             per = [(b - a) / (mb - ma) if a is not None and b is not None else float("nan")
                    for a, b, ma, mb in zip([0.0] + at[:-1], at, [0.0] + marks[:-1], marks)]
-            print(f"| {name} | {label} | {t_end:g} | {r['setup']:.1f} | "
+            print(f"| {label_case} | {label} | {t_end:g} | {r['setup']:.1f} | "
                   + " | ".join("—" if a is None else f"{a:.1f}" for a in at) + " | "
                   + ", ".join(f"{x:.2f}" for x in per)
                   + f" | {r['steps']} | {r['events']} | {r['jacobians']} | {r['balance']:.1e} | "
                   f"{r['peak_mb']:.0f} |", flush=True)
         for label, _ in variants:
             if label.startswith("bem"):
-                print(f"| {name} | overhead of {label} (bem / fixed at Γ, wall of the runs) | | | "
+                print(f"| {label_case} | overhead of {label} (bem / fixed at Γ, wall of the runs) | | | "
                       f"{walls[label] / walls['fixed at Γ']:.2f} |" + " |" * (len(marks) + 5), flush=True)
     return 0
 
