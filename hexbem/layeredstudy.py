@@ -39,19 +39,21 @@ LAYER_CASE, TWO_LAYER_CASE = "layer-N8-rigid-base", "two-layers-N8"
 TARGET_LAPLACE, TARGET_TIME = 1e-10, 1e-5
 
 
-def base_reflection_time(case, receiver) -> float:
-    """Arrival at ``receiver`` of the P wave from the load reflected once at the rigid base, by vertical
-    travel through the layers at their long-wave c_P (down the whole depth, up to the receiver's row): a
-    marker for the figure, not a bound. Dimensionless time.
+def base_reflection_time(case, receiver, row: int | None = None) -> float:
+    """Arrival at ``receiver`` of the P wave from the load reflected once at ``row`` (default: the rigid
+    base; a layer interface reflects too), by vertical travel through the bands at their layers' long-wave
+    c_P (down from the surface to ``row``, up to the receiver's row): a marker for the figure, not a bound.
+    Dimensionless time.
 
     >>> import hexbem
-    >>> round(base_reflection_time(hexbem.load_case(hexbem.shipped_case_path(LAYER_CASE)), (0, 0)), 1)
+    >>> case = hexbem.load_case(hexbem.shipped_case_path(LAYER_CASE))
+    >>> round(base_reflection_time(case, (0, 0)), 1)      # 2 · 16 · (√3/2) / √(3/8)
     45.3
     """
     lay = case.layering
-    dz = math.sqrt(3.0) / 2.0
-    band = lay.band_layer(lay.depth)
-    slow = np.array([1.0 / lay.layers[k].wave_speeds[0] for k in band]) * dz     # time per band
+    row = lay.depth if row is None else int(row)
+    band = lay.band_layer(row)
+    slow = np.array([1.0 / lay.layers[k].wave_speeds[0] for k in band]) * (math.sqrt(3.0) / 2.0)
     return float(slow.sum() + slow[int(receiver[1]):].sum())
 
 
@@ -147,6 +149,12 @@ def layered_section(s: Study, lin: LinearRuns) -> str:
     return "\n".join(L)
 
 
+def _interfaces(case) -> list[int]:
+    """The rows of a layered case's interfaces between its layers (not its base)."""
+    rows = np.cumsum([layer.rows for layer in case.layering.layers[:-1]])
+    return [int(r) for r in rows]
+
+
 def _figure(half, layer, two, cases, lrec, medium):
     """u_z(0, 0) and u(8, 4) of the linear runs on the half-plane, the 16-row layer and the two layers, with
     the base reflection's arrival marked."""
@@ -156,28 +164,36 @@ def _figure(half, layer, two, cases, lrec, medium):
 
     fig = Figure(figsize=(9.0, 7.5), layout="constrained")
     axes = fig.subplots(3, 1, squeeze=False)[:, 0]
-    runs = (("half-plane", half, None, "k"), ("16-row layer, rigid base", layer, cases[LAYER_CASE], "tab:blue"),
-            ("two layers (E, 4E), rigid base", two, cases[TWO_LAYER_CASE], "tab:red"))
+    runs = (("half-plane", half, None, "k", ""),
+            ("16-row layer, rigid base", layer, cases[LAYER_CASE], "tab:blue", "16-row layer"),
+            ("two layers (E, 4E), rigid base", two, cases[TWO_LAYER_CASE], "tab:red", "two layers"))
     panels = ((lrec[0], 1), (lrec[1], 0), (lrec[1], 1))
     for ax, (r, c) in zip(axes, panels):
-        for label, run, case, colour in runs:
+        for label, run, case, colour, short in runs:
             u = receiver_series(run.ds, r)[:, c]
             ax.plot(run.ds.time.values, u / max(float(np.abs(u).max()), 1e-300), color=colour, lw=1.3, label=label)
             if case is not None:
                 ax.axvline(base_reflection_time(case, r), color=colour, ls=":", lw=1.2,
-                           label=f"base reflection, {label.split(',')[0]}")
+                           label=f"base reflection, {short}")
+                for row in _interfaces(case):
+                    ax.axvline(base_reflection_time(case, r, row), color=colour, ls="--", lw=0.9,
+                               label=f"interface (row {row}) reflection, {short}")
         ax.set_ylabel(f"u_{'xz'[c]}{tuple(r)} / max")
         ax.set_xlabel("t (units of 1/ω0)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
     axes[0].set_title("the same 0.1 MN pulse on three media: the half-plane and two layered media on bedrock")
     t_ms = medium.scale("time") * 1e3
+    two = cases[TWO_LAYER_CASE]
     caption = ("**Layered far field.** The vertical displacement of (0, 0) and the displacement of "
                f"{tuple(lrec[1])}, each normalised by its maximum, for the half-plane (linear case), the 16-row "
                "layer and the two layers on a rigid base, all linear under the same pulse. The dotted lines mark "
                "the one-dimensional arrival of the P wave reflected by the base (t ≈ "
                + ", ".join(f"{base_reflection_time(cases[n], lrec[0]):.1f}" for n in (LAYER_CASE, TWO_LAYER_CASE))
-               + f" at (0, 0); one time unit is {t_ms:.3g} ms). Look for: the layered curves leave the "
-               "half-plane's at the reflection, and on bedrock the motion rings instead of dying out: below "
-               "the layer's first cut-off nothing radiates and only damping removes energy.")
+               + " at (0, 0)), the dashed line that of the reflection from the two-layer medium's interface (t ≈ "
+               + ", ".join(f"{base_reflection_time(two, lrec[0], row):.1f}" for row in _interfaces(two))
+               + f"); one time unit is {t_ms:.3g} ms. Look for: the 16-row layer leaves the half-plane's curve at "
+               "its base reflection, the two-layer medium already at its interface's; and on bedrock the motion "
+               "rings instead of dying out: below the first cut-off nothing radiates and only damping removes "
+               "energy.")
     return Plot(fig, caption)

@@ -112,8 +112,8 @@ def realisations_section(plan: Plan, runner, out: Path, cases_dir: Path, far_fie
     inverted = _interpenetrated(summary, spec)
     if inverted:
         L += [f"{len(inverted)} complete realisation{'s' if len(inverted) > 1 else ''} inverted a near-field "
-              "triangle (particles passed through each other, so the model is outside its validity from then on; "
-              "see the Diagnostics section) and " + ("are" if len(inverted) > 1 else "is") + " left out of the "
+              "triangle (particles passed through each other, so the model is outside its validity from then on) "
+              "and " + ("are" if len(inverted) > 1 else "is") + " left out of the "
               "distributions: " + ", ".join(inverted) + ".", ""]
     valid = {str(n) for n, st, k in zip(summary.variant_name.values, summary.status.values,
                                         summary.inverted_triangles.values if "inverted_triangles" in summary
