@@ -1,12 +1,14 @@
 """Benchmark of sweeps: throughput on one and two Dask workers against a plain loop of `hexbem run`.
 
-    python validation/bench_sweep.py [--variants 8] [--t-end 30] [--case cases/nonlinear-N8-2MN]
+    python validation/bench_sweep.py [--variants 8] [--t-end 30] [--case cases/nonlinear-N8-2MN] [--no-loop]
 
 The variants are ``--variants`` seeds of the case (bem, recursive far field) to ``--t-end``. Each
 configuration starts from an empty far-field store, so the table also shows how often the far field was
 computed (target: once per sweep). Printed: variants per minute; the engine's overhead, i.e. the sweep's
 wall time minus the variants' own run time spread over the workers, per variant, relative to a
-variant's mean run time (target ≤ 2 %); and the speed-up of two workers over one (target ≥ 1.8).
+variant's mean run time, split into the idle tail (workers waiting for the last variants, from the results
+files' finishing times) and the rest, scheduling and IO (target ≤ 2 %); and the speed-up of two workers
+over one (target ≥ 1.8; validation/bench_contention.py measures the ceiling two processes reach here).
 """
 
 from __future__ import annotations
@@ -41,9 +43,15 @@ def sweep_run(case, spec, workers: int, work: Path) -> dict:
     runs = sum(r.wall for r in records)
     per_variant = runs / len(records)
     overhead = (wall - fit - runs / workers) / len(records)
+    # The idle tail: once the last variant has started, the other workers finish theirs and wait. Each
+    # variant's results file is written when it finishes, so the last ``workers`` finishing times give it:
+    # every other worker idles from its last finish to the final one.
+    done = sorted(engine.path(v).stat().st_mtime for v in todo)
+    tail = sum(done[-1] - t for t in done[len(done) - workers:-1])
+    tail_share = tail / workers / len(records) / per_variant
     return {"config": f"hexbem sweep, {workers} worker{'s' if workers > 1 else ''}", "wall": wall, "fit": fit,
             "per_minute": 60 * len(records) / wall, "run": per_variant, "overhead": overhead / per_variant,
-            "far_fields": engine.far_fields_computed, "ok": sum(r.status == "ok" for r in records)}
+            "tail": tail_share, "far_fields": engine.far_fields_computed, "ok": sum(r.status == "ok" for r in records)}
 
 
 def loop_run(case, spec, work: Path) -> dict:
@@ -58,7 +66,8 @@ def loop_run(case, spec, work: Path) -> dict:
     n = spec.size
     far_fields = len(list((work / "store-loop").rglob("*.nc")))
     return {"config": "loop of hexbem run (1 process at a time)", "wall": wall, "fit": float("nan"),
-            "per_minute": 60 * n / wall, "run": float("nan"), "overhead": float("nan"), "far_fields": far_fields,
+            "per_minute": 60 * n / wall, "run": float("nan"), "overhead": float("nan"), "tail": float("nan"),
+            "far_fields": far_fields,
             "ok": n}
 
 
@@ -67,6 +76,7 @@ def main(argv=None) -> int:
     parser.add_argument("--case", default=str(ROOT / "cases" / "nonlinear-N8-2MN"))
     parser.add_argument("--variants", type=int, default=8)
     parser.add_argument("--t-end", type=float, default=30.0)
+    parser.add_argument("--no-loop", action="store_true", help="leave out the loop of hexbem run")
     args = parser.parse_args(argv)
     case = load_case(args.case)
     # The first --variants seeds whose lattice can be built (a seed that inverts a triangle would be a failed
@@ -76,19 +86,23 @@ def main(argv=None) -> int:
     spec = parse_sweep({"sweep": {"t_end": args.t_end}, "vary": {"lattice.seed": seeds[:args.variants]}}, "bench")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        rows = [sweep_run(case, spec, 1, work), sweep_run(case, spec, 2, work), loop_run(case, spec, work)]
+        rows = [sweep_run(case, spec, 1, work), sweep_run(case, spec, 2, work)]
+        if not args.no_loop:
+            rows.append(loop_run(case, spec, work))
         shutil.rmtree(work, ignore_errors=True)
     print(f"# hexbem sweep benchmark: {case.name}, {args.variants} seeds to t = {args.t_end:g} "
           f"(lattice.seed {', '.join(map(str, seeds[:args.variants]))})")
     print(f"# machine: {platform.node()}, {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
           f"Python {platform.python_version()}; load before {os.getloadavg()[0]:.2f}")
-    print(f"# command: python validation/bench_sweep.py --variants {args.variants} --t-end {args.t_end:g}")
+    print(f"# command: python validation/bench_sweep.py --variants {args.variants} --t-end {args.t_end:g}"
+          + (" --no-loop" if args.no_loop else ""))
     print("| configuration | wall (s) | far-field fit (s) | variants / min | run per variant (s) | overhead / run | "
-          "far fields computed | ok |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+          "of which idle tail | scheduler and IO / run | far fields computed | ok |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for r in rows:
         print(f"| {r['config']} | {r['wall']:.1f} | {r['fit']:.1f} | {r['per_minute']:.2f} | {r['run']:.2f} | "
-              f"{100 * r['overhead']:.1f} % | {r['far_fields']} | {r['ok']} |")
+              f"{100 * r['overhead']:.1f} % | {100 * r['tail']:.1f} % | {100 * (r['overhead'] - r['tail']):.1f} % | "
+              f"{r['far_fields']} | {r['ok']} |")
     one, two = rows[0], rows[1]
     print(f"\nspeed-up of 2 workers over 1 (variants per minute, fit included): {two['per_minute'] / one['per_minute']:.2f}"
           f"; without the one-off fit: {(one['wall'] - one['fit']) / (two['wall'] - two['fit']):.2f}")
