@@ -65,8 +65,8 @@ __all__ = [
 def _setup(N: int, layering=None):
     """Per-N constant data: the regular near field, index maps for gathering g_u, and Z_N's Γ rows.
 
-    With a :class:`~hexbem.layers.Layering`, ``K_GR``/``M_GR`` are lists with one entry per layer (the
-    near-field triangles of that layer's bands, by the triangle rule).
+    ``K_GR``/``M_GR`` are lists with one entry per layer of a :class:`~hexbem.layers.Layering` (the
+    near-field triangles of that layer's bands, by the triangle rule); one entry for the half-plane.
     """
     lat = build_lattice(N)
     gdofs = np.ravel(np.stack([2 * lat.gamma, 2 * lat.gamma + 1], axis=1))
@@ -75,8 +75,7 @@ def _setup(N: int, layering=None):
         parts_K, parts_M = [K], [M]
     else:
         layering.check_row(N, "the near field's bottom row (Γ)")
-        band = lat.mn[lat.triangles, 1].min(axis=1)
-        of = layering.band_layer(N)[band]
+        of = layering.triangle_layer(lat.mn, lat.triangles)
         parts_K = [stiffness_matrix(lat.position, lat.triangles[of == k], n_particles=lat.n_particles)
                    for k in range(len(layering.layers))]
         parts_M = [mass_matrix(lat.triangles[of == k], lat.n_particles) for k in range(len(layering.layers))]
@@ -98,8 +97,7 @@ def _setup(N: int, layering=None):
     dp = p[recv][:, None] - p[src][None, :]
     dps = np.arange(dp.min(), dp.max() + 1)
     return dict(lattice=lat, recv=recv, rrow=n[recv], srow=n[src], dpk=dp - dps[0], dps=dps,
-                K_GR=K_GR[0] if layering is None else K_GR, M_GR=M_GR[0] if layering is None else M_GR,
-                J=len(src))
+                K_GR=K_GR, M_GR=M_GR, J=len(src))
 
 
 def _check_N(N) -> int:
@@ -138,17 +136,15 @@ class InterfaceSolution:
 
 
 def _gamma_quantities(table: gr.FourierTable, setup, w, coef=None):
-    """g_u0[Γ, Γ] and g_R0 from one Fourier table; for a layered medium (``coef``, see
-    :class:`hexbem.layers.BandCoefficients`) Z_N = Σ_k a_k K_k − m_k M_k over its layers."""
+    """g_u0[Γ, Γ] and g_R0 from one Fourier table, with Z_N = Σ_k a_k K_k − m_k M_k over the layers of
+    ``coef`` (:class:`hexbem.layers.BandCoefficients`), or K − wM for the half-plane (``coef`` None)."""
     J = setup["J"]
     # values[n_r, c(n_s), dp] with source column index = row (all rows are sources, in order).
     G = table.values[setup["rrow"][:, None], setup["srow"][None, :], setup["dpk"]]    # (R, J, 2, 2)
     R = G.shape[0]
     G = G.transpose(0, 2, 1, 3).reshape(2 * R, 2 * J)
-    if coef is None:
-        Z = setup["K_GR"] - w * setup["M_GR"]
-    else:
-        Z = sum(a * K - m * M for a, m, K, M in zip(coef.a, coef.m, setup["K_GR"], setup["M_GR"]))
+    a, m = ((1.0,), (w,)) if coef is None else (coef.a, coef.m)
+    Z = sum(ak * K - mk * M for ak, mk, K, M in zip(a, m, setup["K_GR"], setup["M_GR"]))
     g_u = G[: 2 * J]
     g_R = np.eye(2 * J) - Z @ G
     return g_u, g_R
@@ -189,8 +185,9 @@ def layered_interface_solution(s, N: int, layering, tol: float = 1e-12, target: 
     N, tol = _check_N(N), gr.check_tol(tol)
     _check_target(target)
     setup = _setup(N, layering)
-    levels, factor = gr.layered_levels(s, layering, N, range(N + 1), setup["dps"])
-    return _solve(levels, setup, complex(s), layering.coefficients(s), factor, N, tol, target)
+    coef = layering.coefficients(s)
+    levels = gr.layered_levels(s, layering, coef, N, range(N + 1), setup["dps"])
+    return _solve(levels, setup, complex(s), coef, coef.factor, N, tol, target)
 
 
 def _check_target(target):

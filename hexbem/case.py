@@ -370,15 +370,12 @@ class Case:
     def reference_lattice(self, N: int | None = None):
         """The lattice of dimension ``N`` (default ``boundary.fixed_N``) that ``boundary.kind = "fixed"`` runs:
         :meth:`build_lattice`'s, or in a layered medium :func:`~hexbem.lattice.build_layered_reference`'s."""
+        lat = self.build_lattice(N or self.boundary.fixed_N)
         if self.layering is None:
-            return self.build_lattice(N or self.boundary.fixed_N)
+            return lat
         from .lattice import build_layered_reference
 
-        lat = self.lattice
-        return build_layered_reference(N or self.boundary.fixed_N, self.layering, sigma=lat.perturbation,
-                                       seed=lat.seed, match_N=lat.match_N or lat.N,
-                                       weak_clusters=self.nonlinearity.weak_clusters if self.nonlinearity.enabled
-                                       else ())
+        return build_layered_reference(lat, self.layering)
 
     def loads(self) -> tuple[lds.Load, ...]:
         """The loads as dimensionless :class:`~hexbem.loads.Load` objects (particle, direction, signal).

@@ -53,7 +53,7 @@ def _patch(N: int, L: int, layering=None):
         if layering.rigid:
             far_tris = far_tris[mn[far_tris, 1].max(axis=1) <= layering.depth]
             skip |= set(np.flatnonzero(mn[:, 1] >= layering.depth).tolist())
-        layer = layering.band_layer(int(mn[far_tris, 1].min(axis=1).max()) + 1)[mn[far_tris, 1].min(axis=1)]
+        layer = layering.triangle_layer(mn, far_tris)
     order = np.asarray(gamma + [i for i in np.unique(far_tris).tolist() if i not in skip])
     dofs = (2 * order[:, None] + np.arange(2)).ravel()
     return x, far_tris, order, dofs, len(mn), 2 * len(gamma), layer

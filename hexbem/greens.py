@@ -410,8 +410,11 @@ def _layered_chain_cf(theta, layering, coef, n_max: int, source_rows=None) -> np
     bottom = [a[k] * K[1, 1] - (0.5 * m[k]) * eye for k in range(len(a))]
     up = [a[k] * K[0, 1] for k in range(len(a))]
     down = [a[k] * K[1, 0] for k in range(len(a))]
-    band = layering.band_layer(n if layering.rigid else n - 1)
-    D = [top[band[0]]] + [bottom[band[i - 1]] + top[band[i]] for i in range(1, n if layering.rigid else n - 1)]
+    # Rows 0 … n − 1 above a rigid base; without one the last row is the closure S, and the rows above it
+    # (n − 1 of them) are built from their bands.
+    built = n if layering.rigid else n - 1
+    band = layering.band_layer(built)
+    D = [top[band[0]]] + [bottom[band[i - 1]] + top[band[i]] for i in range(1, built)]
     if not layering.rigid:
         L = len(a) - 1
         D.append(_bulk_closure_cf(top[L] + bottom[L], up[L], down[L]))
@@ -705,16 +708,16 @@ def displacement0(w, source, receivers, tol=1e-12, return_info=False):
     return (val, table) if return_info else val
 
 
-def layered_levels(s, layering, n_max, rows, dp):
-    """:class:`TrapezoidLevels` of a layered medium (:class:`hexbem.layers.Layering`) at one s, Re s > 0, and
-    the factor its values are divided by (1 + 2ζ′s on the correspondence path, else 1)."""
-    coef = layering.coefficients(s)
+def layered_levels(s, layering, coef, n_max, rows, dp):
+    """:class:`TrapezoidLevels` of a layered medium (:class:`hexbem.layers.Layering`) at one s, Re s > 0, with
+    its :class:`~hexbem.layers.BandCoefficients` ``coef`` there (the values are then to be divided by
+    ``coef.factor``: 1 + 2ζ′s on the correspondence path, else 1)."""
     layering.check_row(n_max, "a point")
 
     def chain(theta, n, rws):
         return _layered_chain_cf(theta, layering, coef, n, rws)
 
-    return TrapezoidLevels(s, n_max, rows, dp, chain=chain), coef.factor
+    return TrapezoidLevels(s, n_max, rows, dp, chain=chain)
 
 
 def check_medium(medium, zeta):
@@ -765,13 +768,8 @@ def displacement(s, source, receivers, zeta=None, tol=1e-12, medium=None):
             out[idx] = displacement0(w[idx], source, receivers, tol) / (1.0 + 2.0 * z * s[idx])
         return out
     for idx in np.ndindex(s.shape):
-        factor = []
-
-        def levels_for(n_max, ns, udp, si=s[idx]):
-            levels, f = layered_levels(si, layering, n_max, [ns], udp)
-            factor.append(f)
-            return levels
-
-        val, _ = _point_table(source, receivers, tol, levels_for)
-        out[idx] = val / factor[0]
+        coef = layering.coefficients(s[idx])
+        val, _ = _point_table(source, receivers, tol, lambda n_max, ns, udp, si=s[idx], c=coef:
+                              layered_levels(si, layering, c, n_max, [ns], udp))
+        out[idx] = val / coef.factor
     return out

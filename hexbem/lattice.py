@@ -77,9 +77,8 @@ class Lattice:
     rest_length : (E,) rest lengths in ℓ (from the perturbed positions).
     direction : (E, 2) unit vectors from bonds[:, 0] to bonds[:, 1] at rest.
     on_gamma : (P,) mask of Γ particles; touches_gamma : (E,) mask of elements with an end on Γ.
-    stiffness_ratio : (E,) the layer's E/E_top of each element (the mean of its triangles'; 1 without layers).
-    damping : (E,) each element's C_e/K_e-weighted share 2ζ′e of its triangles' layers (None: 2ζ, one medium).
-    layer_weights : per triangle (density r, stiffness e, damping 2ζ′e) of its layer, or None (one medium).
+    layer_weights : per triangle (density r, stiffness e, damping 2ζ′e) of its layer, or None (one medium);
+        masses and elements follow from them by the triangle rule (``mass``, :func:`hexbem.model.element_constants`).
 
     A layered reference lattice (:func:`build_layered_reference`) holds in ``gamma`` every particle held
     fixed: its lateral edges and its rigid base, in no canonical order.
@@ -99,8 +98,6 @@ class Lattice:
     sigma: float = 0.0
     seed: int = 0
     match_N: int | None = None
-    stiffness_ratio: np.ndarray | float = 1.0
-    damping: np.ndarray | None = None
     layer_weights: tuple | None = field(default=None, repr=False)   # per triangle (r, e, 2ζ′e), layered only
 
     @property
@@ -262,22 +259,21 @@ def build_lattice(N: int, sigma: float = 0.0, seed: int = 0, match_N: int | None
                    sigma=float(sigma), seed=int(seed), match_N=match)
 
 
-def build_layered_reference(N: int, layering, sigma: float = 0.0, seed: int = 0, match_N: int | None = None,
-                            weak_clusters: tuple[WeakCluster, ...] = ()) -> Lattice:
-    """The lattice of dimension ``N`` in a layered medium (:class:`hexbem.layers.Layering`) for
-    ``boundary.kind = "fixed"``: the half-hexagon cut by the rigid base, its triangles weighted by their
-    layers (masses r/6 per vertex, elements e and 2ζ′e by the triangle rule), its outer edge Γ_N and the
-    base row held fixed (``gamma``). The perturbation and weak clusters are those of :func:`build_lattice`
-    (inside ``match_N``, which must lie above the base).
+def build_layered_reference(base: Lattice, layering) -> Lattice:
+    """The lattice ``base`` (of :func:`build_lattice`, dimension N) in a layered medium
+    (:class:`hexbem.layers.Layering`), for ``boundary.kind = "fixed"``: the half-hexagon cut by the rigid base,
+    its triangles weighted by their layers (masses r/6 per vertex, half elements e and 2ζ′e by the triangle
+    rule), its outer edge Γ_N and the base row held fixed (``gamma``). The perturbation and weak clusters are
+    ``base``'s (inside ``match_N``, which must lie above the base).
 
     >>> from hexbem.layers import Layer, Layering
-    >>> lat = build_layered_reference(6, Layering((Layer(2), Layer(2, density=3.0, stiffness=2.0)), base="rigid"))
+    >>> lat = build_layered_reference(build_lattice(6), Layering((Layer(2), Layer(2, density=3.0, stiffness=2.0)),
+    ...                                                          base="rigid"))
     >>> int(lat.mn[:, 1].max()), float(lat.mass[lat.index(0, 2)]), float(lat.mass[lat.index(1, 3)])  # (1 + 3)/2, 3
     (4, 2.0, 3.0)
     """
-    base = build_lattice(N, sigma, seed, match_N, weak_clusters)
     depth = layering.depth if layering.rigid else None
-    if depth is not None and base.match_N is not None and sigma > 0 and base.match_N >= depth:
+    if depth is not None and base.match_N is not None and base.sigma > 0 and base.match_N >= depth:
         raise ValueError(f"the perturbed region (match_N = {base.match_N}) reaches the rigid base at row {depth}")
     keep = np.ones(base.n_particles, bool) if depth is None else base.mn[:, 1] <= depth
     idx = -np.ones(base.n_particles, dtype=np.int64)
@@ -285,15 +281,12 @@ def build_layered_reference(N: int, layering, sigma: float = 0.0, seed: int = 0,
     mn, position = base.mn[keep], base.position[keep]
     triangles = idx[base.triangles[keep[base.triangles].all(axis=1)]]
     bonds, multiplicity, edge_bond = geo.bonds_from_triangles(triangles, len(mn))
-    layer = layering.band_layer(int(mn[:, 1].max()))[mn[triangles, 1].min(axis=1)]
+    layer = layering.triangle_layer(mn, triangles)
     r = np.array([lay.density for lay in layering.layers])[layer]
     e = np.array([lay.stiffness for lay in layering.layers])[layer]
     d = np.array([2.0 * lay.loss * lay.stiffness for lay in layering.layers])[layer]
     mass = np.zeros(len(mn))
     np.add.at(mass, triangles.ravel(), np.repeat(r / 6.0, 3))
-    e_sum, d_sum = np.zeros(len(bonds)), np.zeros(len(bonds))
-    np.add.at(e_sum, edge_bond.ravel(), np.repeat(e, 3))
-    np.add.at(d_sum, edge_bond.ravel(), np.repeat(d, 3))
     # The weak factors of the elements, carried over by their particles (the bond set differs below the base).
     key = {tuple(sorted((int(i), int(j)))): f for (i, j), f in zip(idx[base.bonds], base.factor) if i >= 0 and j >= 0}
     factor = np.array([key[(int(i), int(j))] for i, j in bonds])
@@ -301,8 +294,7 @@ def build_layered_reference(N: int, layering, sigma: float = 0.0, seed: int = 0,
     held[idx[base.gamma][idx[base.gamma] >= 0]] = True
     if depth is not None:
         held[mn[:, 1] == depth] = True
-    return Lattice(N=N, mn=mn, position=position, mass=mass, gamma=np.flatnonzero(held),
+    return Lattice(N=base.N, mn=mn, position=position, mass=mass, gamma=np.flatnonzero(held),
                    configuration=np.zeros(0, dtype=np.int64), triangles=triangles, bonds=bonds,
                    fraction=multiplicity / 2.0, factor=factor, edge_bond=edge_bond, sigma=base.sigma,
-                   seed=base.seed, match_N=base.match_N, stiffness_ratio=e_sum / multiplicity,
-                   damping=d_sum / multiplicity, layer_weights=(r, e, d))
+                   seed=base.seed, match_N=base.match_N, layer_weights=(r, e, d))

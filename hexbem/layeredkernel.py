@@ -51,7 +51,8 @@ from . import boundary as bd
 from . import geometry as geo
 from .convolution import SampledKernel
 from .farfield import layered_far_field_patch
-from .kernel import KERNELS, KernelResult, _grid_points, _options, _relative, invert_kernels, time_checks
+from .kernel import (KERNELS, KernelResult, _check_inputs, _grid_points, _options, _relative, invert_kernels,
+                     time_checks)
 
 __all__ = ["PencilSeries", "compute_layered_kernel", "layered_kernel_hash", "LAYERED_KERNEL_CODE_VERSION"]
 
@@ -192,8 +193,6 @@ def compute_layered_kernel(N: int, layering, t_end: float = 100.0, dt: float = 0
     against the Green's function at |s| = s_series (``high_s_series``), the inverse transforms against the
     short-time series on t ≤ 1 and against their extrapolation to t = 0.
     """
-    from .kernel import _check_inputs
-
     t_start = _time.perf_counter()
     N, _, t_end, dt, tol = _check_inputs(N, layering.layers[0].damping_ratio, t_end, dt, tol, "dehoog")
     bd._setup(N, layering)                    # Γ above a rigid base, checked before any work

@@ -150,6 +150,12 @@ class Layering:
             raise ValueError(f"band {self.depth} and below lie under the rigid base at row {self.depth}")
         return idx
 
+    def triangle_layer(self, mn, triangles) -> np.ndarray:
+        """Layer index of each triangle (vertex indices into particles ``mn``): that of its band, the row of
+        its highest vertices (the triangle rule, hexbem.conventions §7)."""
+        band = np.asarray(mn)[np.asarray(triangles), 1].min(axis=1)
+        return self.band_layer(int(band.max()) + 1 if band.size else 0)[band]
+
     def check_row(self, n: int, what: str) -> None:
         """``ValueError`` unless row n lies above a rigid base (any row without one)."""
         if self.rigid and n >= self.depth:

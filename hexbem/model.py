@@ -625,8 +625,13 @@ def _csc_coords(m: sp.csc_matrix):
 
 def element_constants(lattice, zeta: float):
     """K_e and C_e of every element of a lattice: fraction × weak factor × (1/3, 2ζ/3) (hexbem.conventions §1, §3);
-    in a layered lattice (:func:`hexbem.lattice.build_layered_reference`) × (e, 2ζ′e) of the element's layers."""
+    in a layered lattice (:func:`hexbem.lattice.build_layered_reference`) each of the element's triangles adds half
+    an element × its layer's (e, 2ζ′e) instead."""
+    if lattice.layer_weights is not None:
+        _, e, d = lattice.layer_weights
+        half = 0.5 * lattice.factor * ELEMENT_STIFFNESS
+        edges = lattice.edge_bond.ravel()
+        return (half * np.bincount(edges, np.repeat(e, 3), minlength=lattice.n_bonds),
+                half * np.bincount(edges, np.repeat(d, 3), minlength=lattice.n_bonds))
     k = lattice.fraction * lattice.factor * ELEMENT_STIFFNESS
-    if lattice.damping is not None:
-        return k * lattice.stiffness_ratio, k * lattice.damping
     return k, 2.0 * zeta * k
