@@ -358,8 +358,7 @@ class Case:
         return self.medium.to_dimensionless(max(spec.amplitude for spec in self.load_specs or (self.load,)),
                                             "force")
 
-    def build_lattice(self, N: int | None = None):
-        """The near-field :class:`~hexbem.lattice.Lattice` of this case (or of dimension ``N``, same perturbation)."""
+    def _regular_lattice(self, N: int | None = None):
         from .lattice import build_lattice
 
         lat = self.lattice
@@ -367,10 +366,20 @@ class Case:
                              match_N=lat.match_N or lat.N,
                              weak_clusters=self.nonlinearity.weak_clusters if self.nonlinearity.enabled else ())
 
+    def build_lattice(self, N: int | None = None):
+        """The near-field :class:`~hexbem.lattice.Lattice` of this case (or of dimension ``N``, same perturbation);
+        in a layered medium its triangles weighted by their layers (:func:`~hexbem.lattice.layered_near_field`)."""
+        lat = self._regular_lattice(N)
+        if self.layering is None:
+            return lat
+        from .lattice import layered_near_field
+
+        return layered_near_field(lat, self.layering)
+
     def reference_lattice(self, N: int | None = None):
         """The lattice of dimension ``N`` (default ``boundary.fixed_N``) that ``boundary.kind = "fixed"`` runs:
         :meth:`build_lattice`'s, or in a layered medium :func:`~hexbem.lattice.build_layered_reference`'s."""
-        lat = self.build_lattice(N or self.boundary.fixed_N)
+        lat = self._regular_lattice(N or self.boundary.fixed_N)
         if self.layering is None:
             return lat
         from .lattice import build_layered_reference

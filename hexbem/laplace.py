@@ -100,8 +100,9 @@ def bkv_response(s, lattice, load_particle, load_direction, load_transform, rece
     zeta : damping ratio of near and far field.
     tol : accuracy of β(s) (see :func:`hexbem.boundary.compliance`).
     closure : "eq44" (Γ rows ũ_Γ + β Z_N[Γ, :] ũ = β F̃_Γ) or "chi" (χ(s) added on the Γ block).
-    medium : a layered far field (:class:`hexbem.layers.Layering`, Re s > 0) under a near field in its top
-        layer (whose damping ratio must then be ``zeta``), or None for the half-plane.
+    medium : a layered far field (:class:`hexbem.layers.Layering`, Re s > 0; its top layer's damping ratio
+        must be ``zeta``), or None for the half-plane. A near field across layer interfaces must carry its
+        triangles' layers (:func:`hexbem.lattice.layered_near_field`).
 
     Returns shape s.shape + (len(receivers), 2).
 

@@ -27,7 +27,7 @@ regular far field of the smaller lattice.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -259,12 +259,40 @@ def build_lattice(N: int, sigma: float = 0.0, seed: int = 0, match_N: int | None
                    sigma=float(sigma), seed=int(seed), match_N=match)
 
 
+def _layer_weights(mn, triangles, layering):
+    """Per triangle (r, e, 2ζ′e) of its layer (:meth:`hexbem.layers.Layering.triangle_layer`) and the particle
+    masses they give by the triangle rule (r/6 per vertex)."""
+    layer = layering.triangle_layer(mn, triangles)
+    r = np.array([lay.density for lay in layering.layers])[layer]
+    e = np.array([lay.stiffness for lay in layering.layers])[layer]
+    d = np.array([2.0 * lay.loss * lay.stiffness for lay in layering.layers])[layer]
+    mass = np.zeros(len(mn))
+    np.add.at(mass, np.asarray(triangles).ravel(), np.repeat(r / 6.0, 3))
+    return (r, e, d), mass
+
+
+def layered_near_field(base: Lattice, layering) -> Lattice:
+    """The near field ``base`` (of :func:`build_lattice`) in a layered medium (:class:`hexbem.layers.Layering`),
+    for ``boundary.kind = "bem"``: the same particles, Γ and elements, each triangle weighted by its layer
+    (masses r/6 per vertex, half elements e and 2ζ′e), so that a near field may reach across layer interfaces.
+    Γ must lie above a rigid base.
+
+    >>> from hexbem.layers import Layer, Layering
+    >>> lat = layered_near_field(build_lattice(3), Layering((Layer(1), Layer(None, density=2.0, stiffness=4.0))))
+    >>> [round(float(lat.mass[lat.index(*p)]), 12) for p in ((0, 0), (1, 1), (0, 2))]  # 1/2 in layer 1; 1/2 + 1; 2
+    [0.5, 1.5, 2.0]
+    """
+    layering.check_row(base.N, "the near field's bottom row (Γ)")
+    weights, mass = _layer_weights(base.mn, base.triangles, layering)
+    return replace(base, mass=mass, layer_weights=weights)
+
+
 def build_layered_reference(base: Lattice, layering) -> Lattice:
     """The lattice ``base`` (of :func:`build_lattice`, dimension N) in a layered medium
     (:class:`hexbem.layers.Layering`), for ``boundary.kind = "fixed"``: the half-hexagon cut by the rigid base,
-    its triangles weighted by their layers (masses r/6 per vertex, half elements e and 2ζ′e by the triangle
-    rule), its outer edge Γ_N and the base row held fixed (``gamma``). The perturbation and weak clusters are
-    ``base``'s (inside ``match_N``, which must lie above the base).
+    its triangles weighted by their layers (as :func:`layered_near_field`), its outer edge Γ_N and the base
+    row held fixed (``gamma``). The perturbation and weak clusters are ``base``'s (inside ``match_N``, which
+    must lie above the base).
 
     >>> from hexbem.layers import Layer, Layering
     >>> lat = build_layered_reference(build_lattice(6), Layering((Layer(2), Layer(2, density=3.0, stiffness=2.0)),
@@ -281,12 +309,7 @@ def build_layered_reference(base: Lattice, layering) -> Lattice:
     mn, position = base.mn[keep], base.position[keep]
     triangles = idx[base.triangles[keep[base.triangles].all(axis=1)]]
     bonds, multiplicity, edge_bond = geo.bonds_from_triangles(triangles, len(mn))
-    layer = layering.triangle_layer(mn, triangles)
-    r = np.array([lay.density for lay in layering.layers])[layer]
-    e = np.array([lay.stiffness for lay in layering.layers])[layer]
-    d = np.array([2.0 * lay.loss * lay.stiffness for lay in layering.layers])[layer]
-    mass = np.zeros(len(mn))
-    np.add.at(mass, triangles.ravel(), np.repeat(r / 6.0, 3))
+    weights, mass = _layer_weights(mn, triangles, layering)
     # The weak factors of the elements, carried over by their particles (the bond set differs below the base).
     key = {tuple(sorted((int(i), int(j)))): f for (i, j), f in zip(idx[base.bonds], base.factor) if i >= 0 and j >= 0}
     factor = np.array([key[(int(i), int(j))] for i, j in bonds])
@@ -297,4 +320,4 @@ def build_layered_reference(base: Lattice, layering) -> Lattice:
     return Lattice(N=base.N, mn=mn, position=position, mass=mass, gamma=np.flatnonzero(held),
                    configuration=np.zeros(0, dtype=np.int64), triangles=triangles, bonds=bonds,
                    fraction=multiplicity / 2.0, factor=factor, edge_bond=edge_bond, sigma=base.sigma,
-                   seed=base.seed, match_N=base.match_N, layer_weights=(r, e, d))
+                   seed=base.seed, match_N=base.match_N, layer_weights=weights)

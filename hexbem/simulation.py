@@ -44,10 +44,6 @@ def check_layered(case) -> None:
     if lay is None:
         return
     b = case.boundary
-    top = lay.layers[0].rows
-    if top is not None and case.lattice.N > top:
-        raise UnsupportedCase(f"[lattice] N = {case.lattice.N} reaches below the first layer ({top} rows): a near "
-                              f"field across a layer interface is not built yet; use N <= {top}")
     if b.kind == "fixed":
         return
     if b.far_field == "finite":

@@ -95,7 +95,9 @@ def test_a_rigid_base_below_the_near_field_is_refused():
         compute_layered_kernel(4, Layering((Layer(4),), base="rigid"), t_end=1.0)
 
 
-LINEAR = {"medium": {"base": "rigid", "layers": [{"rows": 4}, {"rows": 2, "youngs_modulus": 60e6}]},
+# The near field N = 3 reaches across the interface at row 2 into the stiff layer (its triangles weighted by
+# their layers, hexbem.lattice.layered_near_field).
+LINEAR = {"medium": {"base": "rigid", "layers": [{"rows": 2}, {"rows": 4, "youngs_modulus": 60e6}]},
           "lattice": {"N": 3}, "nonlinearity": {"enabled": False, "geometry": "linear"},
           "load": {"amplitude": 1e5, "frequency": 0.5}, "time": {"end": 45.0, "output_interval": 0.1},
           "boundary": {"kernel": "direct"}, "output": {"receivers": [[0, 0], [3, 1]]}}
@@ -111,12 +113,13 @@ def linear_bem(tmp_path_factory):
 
 
 def test_linear_run_on_a_layer_against_the_inverse_laplace_reference(linear_bem):
-    # The whole chain: a linear N = 3 near field on two layers (4 rows, then 2 rows at 3E) over a rigid base
+    # The whole chain: a linear N = 3 near field across two layers (2 rows, then 4 rows at 3E) over a rigid base
     # at row 6, the layered kernel in the boundary equation, IDA — against the inverse Laplace transform of
     # the layered Green's function times the load (a different path: no kernel, no convolution, no IDA).
     # The P wave returns from the base within 2·5.2/0.61 = 17, so t ≤ 45 holds at least two reflections.
-    # Measured 2.0e-6 (IDA's rtol 1e-8 dominates, as for the half-plane; N = 4 on 16 rows to t = 120:
-    # 1.3e-6); the target is 1e-5.
+    # Measured 2.2e-6 (IDA's rtol 1e-8 dominates, as for the half-plane; N = 4 on 16 rows to t = 120:
+    # 1.3e-6); the target is 1e-5. The same run with the near field's triangles unweighted (all
+    # in the top layer) is off by 0.35.
     from hexbem.halfplane import time_response_for_case
     from hexbem.metrics import relative_l2
 
@@ -133,7 +136,7 @@ def test_the_wide_fixed_reference_on_the_same_base(linear_bem):
     # boundary.kind = "fixed": the same layers out to a fixed edge Γ_20, on the same rigid base (the lattice
     # of hexbem.lattice.build_layered_reference, its triangles weighted by their layers). It is the layered
     # medium until its side edges answer: 2·(17 − 1.5)ℓ / c_P(3E layer, 1.06) = 29, so t ≤ 25.
-    # Measured 1.4e-6 (IDA's tolerance on both runs; still 2.9e-6 on t ≤ 40); target 1e-5.
+    # Measured 1.1e-6 (IDA's tolerance on both runs); target 1e-5.
     from hexbem.metrics import relative_l2
     from hexbem.simulation import simulate
 

@@ -54,6 +54,23 @@ def test_a_near_field_across_a_layer_interface():
     assert np.abs(chi - ref).max() <= 1e-10 * np.abs(ref).max()
 
 
+def test_the_near_field_with_the_boundary_across_a_layer_interface():
+    # Figs. 7-8 across an interface: the lattice N = 6 with its triangles weighted by their layers
+    # (hexbem.lattice.layered_near_field) and the boundary equation (44) with the layered β(s) must give
+    # the layered medium's Green's function at every near-field particle (the "s" path: ζ′ differs).
+    from hexbem.laplace import bkv_response
+    from hexbem.lattice import build_lattice, layered_near_field
+
+    lay = Layering((Layer(4), Layer(10, density=2.0, stiffness=3.0, damping_ratio=0.05)), base="rigid")
+    lat = layered_near_field(build_lattice(6), lay)
+    recv = [(0, 0), (3, 1), (0, 4), (2, 4), (1, 5), (6, 6), (-3, 5)]
+    for s in (0.3 + 0.2j, 0.5 + 1.1j):
+        u = bkv_response(s, lat, (1, 1), (0.3, 1.0), None, recv, medium=lay)
+        g = gr.displacement(s, (1, 1), recv, medium=lay) @ np.array([0.3, 1.0])
+        # both carry the quadrature tolerance 1e-12; measured 7e-16 (the unweighted lattice: 7e-2)
+        assert np.abs(u - g).max() <= 1e-10 * np.abs(g).max()
+
+
 @pytest.mark.parametrize("name", list(MEDIA))
 def test_reciprocity(name):
     # g_ab(x, y) = g_ba(y, x): the layered operator is symmetric (complex, not Hermitian). Tolerance: both
