@@ -221,7 +221,14 @@ def _kernel(args) -> int:
     if case.boundary.kind != "bem" or case.boundary.far_field != "half-plane":
         raise CaseError(f"{case.directory / 'case.toml'}: [boundary] the case has no half-plane far field "
                         f"(kind = {case.boundary.kind!r}, far_field = {case.boundary.far_field!r}); "
-                        "hexbem kernel computes the half-plane compliance kernel or modal fit")
+                        "hexbem kernel computes the half-plane's (or layered medium's) compliance kernel or modal fit")
+    from .simulation import UnsupportedCase, check_layered
+
+    try:
+        check_layered(case)
+    except UnsupportedCase as exc:
+        print(f"hexbem: error: {exc}", file=sys.stderr)
+        return 2
     modal = case.boundary.kernel == "recursive"
     progress = FarFieldProgress(case, choose_mode(args.quiet))
     start = time.perf_counter()
@@ -243,7 +250,8 @@ def _kernel(args) -> int:
     if args.quiet:
         return 0
     if modal:
-        print(f"modal fit N = {case.lattice.N}, ζ = {case.medium.damping_ratio:g}: {len(result.poles)} damped "
+        medium = "" if case.layering is None else f", {case.layering.describe()}"
+        print(f"modal fit N = {case.lattice.N}, ζ = {case.medium.damping_ratio:g}{medium}: {len(result.poles)} damped "
               f"oscillators ({result.blocks} Lanczos blocks) for 0 < t ≤ {result.t_window:g}; estimated error "
               f"{result.error_t:.2e} of max|β̈| (tolerance {case.boundary.kernel_tolerance:g}); {wall:.1f} s "
               f"({result.info.get('origin', 'computed')}: {result.info.get('path', '')})")
@@ -270,8 +278,11 @@ def _run(args) -> int:
     except ValueError as exc:
         raise CaseError(str(exc)) from None
     mode = choose_mode(args.quiet)
-    run_progress, kernel_progress = RunProgress(case.name, t_end, mode), FarFieldProgress(case, mode)
-    with _second_interrupt_deferred():
+    interrupts = _Interrupts()
+    run_progress = _Checked(RunProgress(case.name, t_end, mode), interrupts)
+    # simulate closes the far field's display when the far field is done, before the integration starts
+    kernel_progress = _Checked(FarFieldProgress(case, mode), interrupts, on_close=interrupts.far_field_done)
+    with interrupts.installed():
         try:
             ds, hist = simulate(case, t_end=t_end, progress=run_progress, kernel_progress=kernel_progress)
         except UnsupportedCase as exc:
@@ -301,27 +312,65 @@ def _run(args) -> int:
     return 0
 
 
-@contextlib.contextmanager
-def _second_interrupt_deferred():
-    """The first Ctrl-C stops the integration (the solver keeps what it computed); later ones, while that
-    partial result is assembled and written, only say so: a second quick Ctrl-C must not lose the run."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    pressed = []
+class _Interrupts:
+    """Ctrl-C during ``hexbem run``. The first press stops the run, keeping what it computed; later ones, while
+    that partial result is assembled and written, only say so (a second quick Ctrl-C must not lose the run).
 
-    def handler(signum, frame):
-        if pressed:
+    While the far field is computed the first press raises ``KeyboardInterrupt`` at once. Once the far field
+    is done (``far_field_done``) it is only recorded, and raised at the next output time by :meth:`check`
+    (from the run's progress callback, in the solver's own loop): raised at once, it would most often land in
+    a residual or Jacobian that SUNDIALS called back, unwinding through IDA's C frames, and one interrupted
+    run in ~25 then died of a segmentation fault (seen under load, losing the partial result).
+    """
+
+    def __init__(self):
+        self.pressed = 0
+        self.deferred = False
+        self.raised = False
+
+    def handler(self, signum, frame):
+        self.pressed += 1
+        if self.pressed > 1 or self.raised:
             print("hexbem: saving the results computed so far; please wait", file=sys.stderr)
-            return
-        pressed.append(signum)
-        raise KeyboardInterrupt
+        elif not self.deferred:
+            self.raised = True
+            raise KeyboardInterrupt
 
-    previous = signal.signal(signal.SIGINT, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+    def far_field_done(self):
+        self.deferred = True
+
+    def check(self):
+        if self.pressed and not self.raised:
+            self.raised = True
+            raise KeyboardInterrupt
+
+    @contextlib.contextmanager
+    def installed(self):
+        if threading.current_thread() is not threading.main_thread():
+            yield self
+            return
+        previous = signal.signal(signal.SIGINT, self.handler)
+        try:
+            yield self
+        finally:
+            signal.signal(signal.SIGINT, previous)
+
+
+class _Checked:
+    """A progress display whose calls also deliver a recorded Ctrl-C (:meth:`_Interrupts.check`), and whose
+    ``close`` can mark the end of the far field's computation (``on_close``)."""
+
+    def __init__(self, progress, interrupts, on_close=None):
+        self.progress, self.interrupts, self.on_close = progress, interrupts, on_close
+
+    def __call__(self, *args):
+        self.progress(*args)
+        self.interrupts.check()
+
+    def close(self):
+        self.progress.close()
+        if self.on_close is not None:
+            self.on_close()
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -185,5 +185,11 @@ bottom. hexbem's layered medium follows the triangle rule of §3 to the letter:
   layered medium's Green's function is defined;
 - a rigid base fixes the row under the last layer; Γ must lie above it. Without a base the
   last layer extends without end and closes the chain by its decaying modes, as the
-  half-plane does.
+  half-plane does;
+- a near field may cross interfaces: its triangles carry their layers exactly as the far
+  field's (hexbem.lattice.layered_near_field); the Bingham friction threshold is one value
+  for every layer (the case gives one strength);
+- the modal (recursive) far field needs the correspondence principle, so proportional
+  damping (equal ζ′); a non-proportionally damped layered far field is served by the direct
+  kernel only, and `kernel = "recursive"` is refused there with the layers' ζ′.
 """

@@ -208,6 +208,23 @@ class Layering:
         w = eigh(A, np.diag(M), eigvals_only=True, subset_by_index=[0, min(count, 2 * n) - 1])
         return np.sqrt(np.maximum(w, 0.0))
 
+    def fingerprint(self) -> dict:
+        """What defines the medium, exactly and JSON-able (floats as repr): the key of stored kernels and fits.
+
+        >>> lay = Layering((Layer(8), Layer(8, stiffness=4.0)), base="rigid")
+        >>> Layering.from_fingerprint(lay.fingerprint()) == lay
+        True
+        """
+        return {"base": self.base,
+                "layers": [[layer.rows, repr(float(layer.density)), repr(float(layer.stiffness)),
+                            repr(float(layer.damping_ratio))] for layer in self.layers]}
+
+    @classmethod
+    def from_fingerprint(cls, doc: dict) -> "Layering":
+        """The medium of :meth:`fingerprint` (as read back from a file)."""
+        return cls(tuple(Layer(None if rows is None else int(rows), float(r), float(e), float(z))
+                         for rows, r, e, z in doc["layers"]), base=doc["base"])
+
     def describe(self) -> str:
         """One line, e.g. "2 layers (8, 8 rows) on a rigid base"."""
         rows = ", ".join("∞" if layer.rows is None else str(layer.rows) for layer in self.layers)

@@ -23,7 +23,7 @@ block-tridiagonal (block Jacobi) matrix T_k:
     β0(w) ≈ D E_1ᵀ (T_k − w)⁻¹ E_1 D = Σ_i (D Y_{1i})(D Y_{1i})ᵀ / (θ_i − w),   T_k = Y Θ Yᵀ.
 
 Every Ritz value θ_i is one pole with a rank-one residue, so the number of poles equals the number
-of rank-one components, k·n for k blocks (n = 2(3N+1)).
+of rank-one components, k·n for k blocks (n = 2(3N+1); fewer where directions deflate, see Layered far fields).
 
 Why this quadrature (instead of a density on the real axis and a graded rule)
 ------------------------------------------------------------------------------
@@ -87,6 +87,33 @@ The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9
 the direct kernel was not computed: more than 20 min on the shared machine). A fit
 for t_window = 100 used to t = 200 is off by 9e-4: the window is a hard limit, not a soft one.
 
+Layered far fields
+------------------
+With ``medium`` a :class:`hexbem.layers.Layering` the operator is that of the layered patch
+(:func:`hexbem.farfield.layered_far_field_patch`: each far-field triangle weighted by its layer, the row
+of a rigid base held fixed), the same recurrence and quadrature, and M_F its layers' far-field masses.
+This needs the correspondence principle, so every layer must have the same C_e/K_e (ζ√(r/e) equal,
+:func:`check_proportional`; ζ is then that common value, the top layer's damping ratio). A far field
+whose layers differ in C_e/K_e is damped non-proportionally: C does not commute with M⁻¹K, its modes are
+complex and coupled by C, and a sum of real damped oscillators (1) cannot represent it — such media are
+refused and run with the direct kernel. (A passive representation would need the damped system's own
+quadratic eigenproblem, e.g. a congruence projection of M, C, K on the Krylov space; not built.)
+
+Measured (N = 4, t_window = 200, against :func:`hexbem.layeredkernel.compute_layered_kernel`, max
+|Δβ̈| / max|β̈|; /tmp scripts recorded in the issue-15 note):
+
+* 16 rows on a rigid base (the ringing layer): k = 60 blocks hold 1e-8 to t = 129, k = 80 to 181,
+  k = 97 the whole window (5.6e-11, the direct kernel's level). The reflection rule of the half-plane
+  holds unchanged: the ringing below the cut-off is in the measure's poles near the cut-off
+  (λ_min ≈ ω_1² = 0.0016), not in the number of blocks; it is the window that must cover the run.
+* 8 rows at E over 8 rows at 4E (ζ = 0.2, 0.4: proportional): k = 97 holds to t = 121, k = 130 to 170,
+  k = 160 the whole window (1.6e-10): the chain answers sooner where waves are faster, so the rule is
+  scaled by :func:`medium_speed` (here 2: 184 blocks for t = 200, conservative by ~15 %).
+
+A thin layer on a rigid base (a few rows under Γ) makes some new Lanczos directions dependent on the
+earlier ones to rounding (|diag R| ~ 1e-11): they are dropped (deflation, :data:`DEFLATION_TOL`) and the
+later blocks are smaller; ``info["deflated_directions"]`` counts them. The half-plane never deflates.
+
 Storage and reuse
 -----------------
 :func:`modal_fit_for_case` keeps fits in the far-field store (:mod:`hexbem.cache`), shared by every case
@@ -122,19 +149,21 @@ import scipy.sparse as sp
 from . import __version__
 from . import geometry as geo
 from . import greens as gr
-from .farfield import far_field_patch
+from .farfield import far_field_patch, layered_far_field_patch
 
 __all__ = [
     "MODAL_CODE_VERSION", "BLOCK_DELTA", "check_points", "ModalFit", "LanczosCoefficients", "modal_fit",
     "lanczos_coefficients", "gauss_quadrature", "parity_bases", "blocks_for_window", "modal_series",
     "modal_compliance", "modal_kernels", "modal_hash", "save_modal_fit", "load_modal_fit", "modal_store_path",
-    "modal_fit_for_case", "inverse_far_mass",
+    "modal_fit_for_case", "inverse_far_mass", "medium_speed", "check_proportional",
 ]
 
 #: Bumped whenever the numerics of the fit change (part of :func:`modal_hash`).
 MODAL_CODE_VERSION = "modal-1 (block Lanczos Gauss quadrature, parity split, k vs k-4 estimate)"
 #: Blocks between the fit and the coarser quadrature it is judged against.
 BLOCK_DELTA = 4
+#: A new Lanczos direction with a QR diagonal below this (the operator's scale is O(1)) is dependent: dropped.
+DEFLATION_TOL = 1e-10
 
 
 def check_points(zeta: float, t_window: float) -> np.ndarray:
@@ -158,11 +187,12 @@ def check_points(zeta: float, t_window: float) -> np.ndarray:
     return np.asarray(pts, dtype=complex)
 
 
-def inverse_far_mass(N: int) -> np.ndarray:
-    """M_F⁻¹ per Γ dof (interleaved x, z), the measure's total mass (as :func:`hexbem.kernel.inverse_far_mass`)."""
+def inverse_far_mass(N: int, medium=None) -> np.ndarray:
+    """M_F⁻¹ per Γ dof (interleaved x, z), the measure's total mass (as :func:`hexbem.kernel.inverse_far_mass`;
+    of a layered ``medium``, :class:`hexbem.layers.Layering`, its layers' far-field masses)."""
     from .boundary import far_field_masses
 
-    return np.repeat(1.0 / far_field_masses(N), 2)
+    return np.repeat(1.0 / far_field_masses(N, medium), 2)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -208,9 +238,11 @@ def parity_bases(N: int):
 class LanczosCoefficients:
     """Block Lanczos recurrence A Q_j = Q_{j−1} B_{j−1}ᵀ + Q_j A_j + Q_{j+1} B_j of one mirror parity.
 
-    ``diag`` (k, b, b) are the symmetric A_j, ``sub`` (k−1, b, b) the upper-triangular B_j, ``basis``
-    (n, b) the parity's Γ basis (starting block E_Γ·basis), ``scale`` (n,) = M_F^{-1/2} per dof. The
-    first k blocks are those of the half-plane (the patch's fixed edge is beyond their reach).
+    ``diag`` (k arrays b_j × b_j) are the symmetric A_j, ``sub`` (k−1 arrays b_{j+1} × b_j) the B_j
+    (upper triangular while no direction deflates), ``basis`` (n, b_0) the parity's Γ basis (starting
+    block E_Γ·basis), ``scale`` (n,) = M_F^{-1/2} per dof. The first k blocks are those of the far field
+    (the patch's fixed edge is beyond their reach). Block sizes stay b_0 = n/2 for the half-plane; a thin
+    layer on a rigid base can make the Krylov space grow by fewer directions (``deflated`` counts them).
     """
 
     N: int
@@ -221,6 +253,7 @@ class LanczosCoefficients:
     scale: np.ndarray
     seconds: float
     min_subdiagonal: float
+    deflated: int = 0
 
     @property
     def blocks(self) -> int:
@@ -250,15 +283,19 @@ def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
 
     Vectors of block j are supported on the dofs within j hops of Γ (the first ``levels_cum[j]``
     rows, dofs sorted by level), so every product works on that prefix only. Each new block is
-    reorthogonalised once more against the two previous ones (local reorthogonalisation).
+    reorthogonalised once more against the two previous ones (local reorthogonalisation). A new block
+    whose QR has a diagonal below :data:`DEFLATION_TOL` is re-factorised with column pivoting and its
+    (numerically) dependent directions are dropped: the next blocks are smaller (deflation).
+    Returns ``(diag, sub, min_sub, deflated)``.
     """
     D, b = Q0.shape
     top = len(levels_cum) - 1
     Q = Q0.copy()
-    Qp = np.zeros_like(Q0)
-    Bp = np.zeros((b, b))
+    Qp = np.zeros((D, 0))
+    Bp = np.zeros((b, 0))
     diag, sub = [], []
     min_sub = np.inf
+    deflated = 0
     for j in range(k):
         c = levels_cum[min(j, top)]
         r = levels_cum[min(j + 1, top)]
@@ -278,24 +315,38 @@ def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
         # A sign convention that makes B_j's diagonal positive (unique QR).
         sgn = np.where(np.diag(R) < 0, -1.0, 1.0)
         Qn, R = Qn * sgn, sgn[:, None] * R
-        min_sub = min(min_sub, float(np.abs(np.diag(R)).min()))
-        if min_sub < 1e-10:
-            raise RuntimeError(f"block Lanczos deflated at block {j + 1} (|diag B_j| = {min_sub:.2e}); "
-                               "the recurrence of the far field from Γ should not terminate")
+        if np.abs(np.diag(R)).min() < DEFLATION_TOL:
+            Qn, R, piv = sla.qr(W, mode="economic", pivoting=True)
+            keep = int(np.count_nonzero(np.abs(np.diag(R)) >= DEFLATION_TOL))
+            if keep == 0:
+                raise RuntimeError(f"block Lanczos: the Krylov space of the far field from Γ is exhausted at "
+                                   f"block {j + 1}; the far field should be unbounded")
+            deflated += R.shape[1] - keep
+            B = np.empty((keep, R.shape[1]))
+            B[:, piv] = R[:keep]                               # W = Qn[:, :keep] B up to the dropped directions
+            Qn, R = Qn[:, :keep], B
+            min_sub = min(min_sub, float(np.abs(np.diag(R[:, piv])).min()))
+        else:
+            min_sub = min(min_sub, float(np.abs(np.diag(R)).min()))
         sub.append(R)
         Qp, Bp = Q, R
-        Q = np.zeros_like(Q0)
+        Q = np.zeros((D, Qn.shape[1]))
         Q[:r] = Qn
-    return np.array(diag), np.array(sub).reshape(-1, b, b), min_sub
+    return tuple(diag), tuple(sub), min_sub, deflated
 
 
-#: N → the coefficients with the most blocks computed so far in this process (ζ-independent).
+#: (N, medium) → the coefficients with the most blocks computed so far in this process (ζ-independent).
 _CACHE: dict = {}
 
 
-def _compute_lanczos(N: int, blocks: int, progress=None):
+def _compute_lanczos(N: int, blocks: int, progress=None, medium=None):
     t0 = _time.perf_counter()
-    K, m, n = far_field_patch(N, N + blocks + 2)
+    if medium is None:
+        K, m, n = far_field_patch(N, N + blocks + 2)
+    else:
+        # The undamped operator K0 of the correspondence principle (every layer's C_e/K_e equal, checked by
+        # the caller): C = 2ζ′K0 is left out as the half-plane's 2ζK0 is.
+        K, _, m, n = layered_far_field_patch(N, N + blocks + 2, medium)
     levels = _hop_levels(K, n)
     order = np.argsort(levels, kind="stable")                  # Γ dofs (level 0) stay first, in order
     cum = np.searchsorted(levels[order], np.arange(levels.max() + 1), side="right")
@@ -305,40 +356,39 @@ def _compute_lanczos(N: int, blocks: int, progress=None):
     for i, (parity, basis) in enumerate(zip(("symmetric", "antisymmetric"), parity_bases(N))):
         Q0 = np.zeros((K.shape[0], basis.shape[1]))
         Q0[:n] = basis
-        diag, sub, min_sub = _block_lanczos(A, cum, Q0, blocks, progress, i * blocks, 2 * blocks)
-        out.append((parity, diag, sub, basis, min_sub))
+        diag, sub, min_sub, deflated = _block_lanczos(A, cum, Q0, blocks, progress, i * blocks, 2 * blocks)
+        out.append((parity, diag, sub, basis, min_sub, deflated))
     seconds = _time.perf_counter() - t0
-    scale = np.sqrt(inverse_far_mass(N))
-    return tuple(LanczosCoefficients(N, p, dg, sb, bs, scale, seconds, ms) for p, dg, sb, bs, ms in out)
+    scale = np.sqrt(inverse_far_mass(N, medium))
+    return tuple(LanczosCoefficients(N, p, dg, sb, bs, scale, seconds, ms, df) for p, dg, sb, bs, ms, df in out)
 
 
-def lanczos_coefficients(N: int, blocks: int, progress: Callable[[int, int], None] | None = None):
+def lanczos_coefficients(N: int, blocks: int, progress: Callable[[int, int], None] | None = None,
+                         medium=None):
     """The first ``blocks`` blocks of the far field's block Lanczos recurrence from Γ, both parities.
 
     Returns ``(symmetric, antisymmetric)`` :class:`LanczosCoefficients`. Independent of ζ: one
-    computation serves every damping ratio, window and tolerance (kept in memory per N; a request
-    for fewer blocks than already computed reuses the prefix). ``progress(done, total)`` per block
-    (total = 2·blocks).
+    computation serves every damping ratio, window and tolerance (kept in memory per N and medium; a
+    request for fewer blocks than already computed reuses the prefix). ``progress(done, total)`` per
+    block (total = 2·blocks). ``medium``: a layered far field (:class:`hexbem.layers.Layering`, its
+    undamped operator; the mirror symmetry holds for horizontal layers), None for the half-plane.
 
     >>> s, a = lanczos_coefficients(1, 3)
-    >>> s.diag.shape, a.diag.shape, s.sub.shape
-    ((3, 4, 4), (3, 4, 4), (2, 4, 4))
+    >>> len(s.diag), s.diag[0].shape, len(a.sub), a.sub[0].shape, s.deflated
+    (3, (4, 4), 2, (4, 4), 0)
     """
     N = geo._check_dimension(N)
     blocks = int(blocks)
     if blocks < 1:
         raise ValueError(f"blocks must be >= 1, got {blocks}")
-    have = _CACHE.get(N)
+    have = _CACHE.get((N, medium))
     if have is None or have[0].blocks < blocks:
-        have = _CACHE[N] = _compute_lanczos(N, blocks, progress)
+        have = _CACHE[(N, medium)] = _compute_lanczos(N, blocks, progress, medium)
     return tuple(_prefix(c, blocks) for c in have)
 
 
 def _prefix(c: LanczosCoefficients, k: int) -> LanczosCoefficients:
-    if k == c.blocks:
-        return c
-    return LanczosCoefficients(c.N, c.parity, c.diag[:k], c.sub[: k - 1], c.basis, c.scale, c.seconds,
-                               c.min_subdiagonal)
+    return c if k == c.blocks else replace(c, diag=c.diag[:k], sub=c.sub[: k - 1])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -346,13 +396,13 @@ def _prefix(c: LanczosCoefficients, k: int) -> LanczosCoefficients:
 # ---------------------------------------------------------------------------------------------
 
 def _block_jacobi(c: LanczosCoefficients, k: int) -> np.ndarray:
-    b = c.diag.shape[1]
-    T = np.zeros((k * b, k * b))
+    at = np.concatenate([[0], np.cumsum([d.shape[0] for d in c.diag[:k]])])
+    T = np.zeros((at[-1], at[-1]))
     for j in range(k):
-        T[j * b:(j + 1) * b, j * b:(j + 1) * b] = c.diag[j]
+        T[at[j]:at[j + 1], at[j]:at[j + 1]] = c.diag[j]
         if j + 1 < k:
-            T[(j + 1) * b:(j + 2) * b, j * b:(j + 1) * b] = c.sub[j]
-            T[j * b:(j + 1) * b, (j + 1) * b:(j + 2) * b] = c.sub[j].T
+            T[at[j + 1]:at[j + 2], at[j]:at[j + 1]] = c.sub[j]
+            T[at[j]:at[j + 1], at[j + 1]:at[j + 2]] = c.sub[j].T
     return T
 
 
@@ -361,11 +411,11 @@ def _parity_quadrature(c: LanczosCoefficients, k: int):
     if k > c.blocks:
         raise ValueError(f"{k} blocks requested, {c.blocks} computed")
     theta, Y = sla.eigh(_block_jacobi(c, k), driver="evd", overwrite_a=True, check_finite=False)
-    return theta, np.ascontiguousarray(Y[: c.diag.shape[1]])
+    return theta, np.ascontiguousarray(Y[: c.diag[0].shape[0]])
 
 
 def gauss_quadrature(coefficients, k: int):
-    """Poles (P,) and rank-one residue vectors (n, P) of the k-block Gauss quadrature, P = k·n.
+    """Poles (P,) and rank-one residue vectors (n, P) of the k-block Gauss quadrature, P = k·n (less deflation).
 
     β0(w) ≈ Σ_q v_q v_qᵀ / (λ_q − w), in the canonical Γ order (hexbem.conventions §2), sorted by pole.
 
@@ -464,13 +514,24 @@ def _assemble(coefficients, quads):
 # The fit
 # ---------------------------------------------------------------------------------------------
 
-def blocks_for_window(t_window: float) -> int:
-    """Blocks of the quadrature for a window: ceil(t_window / 2.3) + 10 (measured reflection rule).
+def blocks_for_window(t_window: float, speed: float = 1.0) -> int:
+    """Blocks of the quadrature for a window: ceil(speed · t_window / 2.3) + 10 (measured reflection rule).
 
-    >>> blocks_for_window(100.0), blocks_for_window(200.0)
-    (54, 97)
+    ``speed``: the fastest wave speed of the far field relative to the half-plane's (of a layered medium,
+    :func:`medium_speed`): the chain's end reflects after a time inversely proportional to it.
+
+    >>> blocks_for_window(100.0), blocks_for_window(200.0), blocks_for_window(100.0, speed=2.0)
+    (54, 97, 97)
     """
-    return int(math.ceil(float(t_window) / 2.3)) + 10
+    return int(math.ceil(float(speed) * float(t_window) / 2.3)) + 10
+
+
+def medium_speed(medium) -> float:
+    """max √(e/r) over the layers (1 for the half-plane, ``medium`` None): the far field's fastest waves
+    relative to the top layer's, which set how soon a k-block chain's end answers (:func:`blocks_for_window`)."""
+    if medium is None:
+        return 1.0
+    return max(math.sqrt(layer.stiffness / layer.density) for layer in medium.layers)
 
 
 @dataclass(frozen=True, eq=False)
@@ -486,8 +547,10 @@ class ModalFit:
         rank-one residue, so P is both the number of poles and of rank-one components.
     error_t : estimated max |Δβ̈(t)| / max |β̈| over the window (see the module docstring).
     error_s : estimated max |Δβ(s)| / max|β(s)| over :func:`check_points` (per point: ``info``).
-    blocks : quadrature blocks k (P = k n).
+    blocks : quadrature blocks k (P = k n, less deflated directions).
     info : provenance and diagnostics (hash, timings, sum-rule and moment residuals, per-point errors).
+    medium : the layered far field (:class:`hexbem.layers.Layering`, proportionally damped, ζ its common
+        ζ′) or None for the half-plane.
     """
 
     N: int
@@ -500,6 +563,7 @@ class ModalFit:
     error_s: float
     blocks: int
     info: Mapping = field(default_factory=dict)
+    medium: object = None
 
     @property
     def n_poles(self) -> int:
@@ -551,34 +615,52 @@ class ModalFit:
         from .convolution import ModalConvolution
 
         # Every residue vector lies in one mirror parity: the products with V run on the two parity blocks.
-        conv = ModalConvolution(self.poles, self.vectors, self.zeta, np.diag(inverse_far_mass(self.N)),
+        conv = ModalConvolution(self.poles, self.vectors, self.zeta, np.diag(inverse_far_mass(self.N, self.medium)),
                                 subspaces=parity_bases(self.N))
         if stabilization:
             conv.stabilization = stabilization
         return conv
 
 
-def _check(N, zeta, t_window, tol):
+def _check(N, zeta, t_window, tol, medium=None):
     N = geo._check_dimension(N)
-    zeta = gr.check_zeta(zeta)
+    medium, zeta = gr.check_medium(medium, zeta)
+    if medium is not None:
+        check_proportional(medium)
+        medium.check_row(N, "the near field's bottom row (Γ)")
     for name, v in (("t_window", t_window), ("tol", tol)):
         if not (isinstance(v, (int, float, np.floating, np.integer)) and math.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
     if tol >= 1:
         raise ValueError(f"tol must be < 1 (relative accuracy), got {tol!r}")
-    if zeta * zeta * gr.W_MAX_INTERFACE >= 1 - 1e-6:
+    if zeta * zeta * gr.W_MAX_INTERFACE * medium_speed(medium) ** 2 >= 1 - 1e-6:
         raise ValueError(f"zeta = {zeta} makes some far-field modes (nearly) critically damped, which "
-                         "ModalConvolution does not support; the modal fit needs zeta^2 * 2.05 < 1")
-    return N, zeta, float(t_window), float(tol)
+                         "ModalConvolution does not support; the modal fit needs zeta^2 * 2.05 * max(E/rho "
+                         "ratio) < 1")
+    return N, zeta, float(t_window), float(tol), medium
 
 
-def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1e-8,
+def check_proportional(medium) -> None:
+    """``ValueError`` unless every layer of ``medium`` has the same C_e/K_e (ζ√(r/e)): only then is the far
+    field an undamped operator with C = 2ζ′K (correspondence principle) and the Gauss quadrature a sum of
+    damped oscillators. A non-proportionally damped far field (modes coupled by C) has no such passive
+    representation here."""
+    if not medium.proportional:
+        losses = ", ".join(f"{layer.loss:.4g}" for layer in medium.layers)
+        raise ValueError("the modal fit needs every layer's C_e/K_e equal, i.e. damping_ratio * sqrt(density / "
+                         f"youngs_modulus) the same in units of the top layer (here {losses}): the layers are not "
+                         "proportionally damped")
+
+
+def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: float = 1e-8,
               progress: Callable[[int, int], None] | None = None, blocks: int | None = None,
-              dt_check: float = 0.1, max_growth: int = 6) -> ModalFit:
-    """The half-plane far field's compliance on Γ as damped oscillators, accurate on 0 < t ≤ t_window.
+              dt_check: float = 0.1, max_growth: int = 6, medium=None) -> ModalFit:
+    """The far field's compliance on Γ as damped oscillators, accurate on 0 < t ≤ t_window.
 
-    Block Gauss quadrature of the Stieltjes measure of β0 (module docstring): k blocks, starting
-    from :func:`blocks_for_window` (or ``blocks``), grown by :data:`BLOCK_DELTA` while the estimate
+    The half-plane with damping ratio ``zeta`` (default 0.2), or a proportionally damped layered
+    ``medium`` (:class:`hexbem.layers.Layering`; ζ is then its common ζ′, the top layer's damping ratio:
+    leave ``zeta`` out). Block Gauss quadrature of the Stieltjes measure of β0 (module docstring): k
+    blocks, starting from :func:`blocks_for_window` with the medium's :func:`medium_speed` (or ``blocks``), grown by :data:`BLOCK_DELTA` while the estimate
     ``error_t`` (β̈ of k against k − Δ blocks on the grid ``dt_check``) exceeds ``tol``, at most
     ``max_growth`` times (with ``blocks`` given: exactly that many, no growth). If the estimate still
     exceeds ``tol`` the result has ``reached`` False (this function does not refuse,
@@ -590,11 +672,11 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     Returns a :class:`ModalFit` (dimensionless; Eqs. 7–8 and 44–46; hexbem.conventions §4).
     """
     t0 = _time.perf_counter()
-    N, zeta, t_window, tol = _check(N, zeta, t_window, tol)
-    k = int(blocks) if blocks is not None else blocks_for_window(t_window)
+    N, zeta, t_window, tol, medium = _check(N, zeta, t_window, tol, medium)
+    k = int(blocks) if blocks is not None else blocks_for_window(t_window, medium_speed(medium))
     k = max(k, BLOCK_DELTA + 1)
     budget = k + BLOCK_DELTA * (max_growth if blocks is None else 0)
-    coeffs = lanczos_coefficients(N, k if blocks is not None else k + BLOCK_DELTA, progress)
+    coeffs = lanczos_coefficients(N, k if blocks is not None else k + BLOCK_DELTA, progress, medium)
     t = dt_check * np.arange(1, int(math.ceil(t_window / dt_check - 1e-9)) + 1)
     timing = {"eigh": 0.0, "estimate": 0.0}
     cache = {}
@@ -604,7 +686,7 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
         nonlocal coeffs
         if kk not in cache:
             if kk > coeffs[0].blocks:
-                coeffs = lanczos_coefficients(N, min(budget, kk + BLOCK_DELTA), progress)
+                coeffs = lanczos_coefficients(N, min(budget, kk + BLOCK_DELTA), progress, medium)
             a = _time.perf_counter()
             out = []
             for c in coeffs:
@@ -635,13 +717,17 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
     b_c = modal_compliance(s_check, lam_c, V_c, zeta)
     err_s_pts = np.abs(b_f - b_c).max(axis=(1, 2)) / np.abs(b_f).max(axis=(1, 2))
     # invariants: sum rule and moments (against the exact moments of the patch, hexbem.kernel.MomentSeries)
-    minv = inverse_far_mass(N)
+    minv = inverse_far_mass(N, medium)
     sum_rule = float(np.abs(V @ V.T - np.diag(minv)).max() / minv.max())
+    if zeta * zeta * lam.max() >= 1 - 1e-6:   # the a-priori bound of _check should make this unreachable
+        raise ValueError(f"zeta = {zeta}: the far-field mode at lambda = {lam.max():.4g} is (nearly) critically "
+                         "damped, which ModalConvolution does not support")
     wall = _time.perf_counter() - t0
     info = {
-        "hash": modal_hash(N, zeta, tol, dt_check=dt_check),
+        "hash": modal_hash(N, zeta, tol, dt_check=dt_check, medium=medium),
         "code_version": MODAL_CODE_VERSION,
         "method": "block Gauss quadrature (block Lanczos from Gamma on the far-field patch, both parities)",
+        "medium": "half-plane" if medium is None else medium.describe(),
         "block_delta": BLOCK_DELTA,
         "dt_check": dt_check,
         "growth_history": history,
@@ -653,6 +739,7 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
         "min_pole": float(lam.min()),
         "max_pole": float(lam.max()),
         "min_subdiagonal": min(c.min_subdiagonal for c in coeffs),
+        "deflated_directions": int(sum(c.deflated for c in coeffs)),
         "time_lanczos": coeffs[0].seconds,
         "time_eigh": timing["eigh"],
         "time_estimate": timing["estimate"],
@@ -660,15 +747,16 @@ def modal_fit(N: int, zeta: float = 0.2, t_window: float = 100.0, tol: float = 1
         "hexbem_version": __version__,
     }
     return ModalFit(N=N, zeta=zeta, t_window=t_window, tol=tol, poles=lam, vectors=V, error_t=err_t,
-                    error_s=float(err_s_pts.max()), blocks=k, info=info)
+                    error_s=float(err_s_pts.max()), blocks=k, info=info, medium=medium)
 
 
 # ---------------------------------------------------------------------------------------------
 # Storage: files and the far-field store (hexbem.cache)
 # ---------------------------------------------------------------------------------------------
 
-def modal_hash(N: int, zeta: float, tol: float, *, dt_check: float = 0.1) -> str:
-    """SHA-256 (hex) of what defines a fit except its window: N, ζ, tol, dt_check and :data:`MODAL_CODE_VERSION`.
+def modal_hash(N: int, zeta: float, tol: float, *, dt_check: float = 0.1, medium=None) -> str:
+    """SHA-256 (hex) of what defines a fit except its window: N, ζ, tol, dt_check, :data:`MODAL_CODE_VERSION`
+    and a layered ``medium``'s :meth:`~hexbem.layers.Layering.fingerprint` (the half-plane's key has none).
 
     The key of the far-field store (:mod:`hexbem.cache`): a fit for a window serves every shorter one of the
     same key (:meth:`ModalFit.serves`), so the window is recorded in the file, not hashed.
@@ -680,6 +768,8 @@ def modal_hash(N: int, zeta: float, tol: float, *, dt_check: float = 0.1) -> str
     """
     doc = {"code": MODAL_CODE_VERSION, "N": int(N), "zeta": repr(float(zeta)), "tol": repr(float(tol)),
            "dt_check": repr(float(dt_check))}
+    if medium is not None:
+        doc["medium"] = medium.fingerprint()
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 
 
@@ -734,6 +824,8 @@ def _modal_dataset(fit: ModalFit):
         "blocks": np.int32(fit.blocks), "modal_hash": str(fit.info["hash"]),
         "info": json.dumps(_jsonable(info)),
     })
+    if fit.medium is not None:
+        ds.attrs["medium"] = json.dumps(fit.medium.fingerprint())
     return ds
 
 
@@ -745,11 +837,16 @@ def _fit_from_dataset(ds, path) -> ModalFit:
         if name in ds:
             info[name] = np.asarray(ds[name].values, dtype=float)
     info.update(hash=str(ds.attrs["modal_hash"]), path=str(path))
+    medium = None
+    if "medium" in ds.attrs:
+        from .layers import Layering
+
+        medium = Layering.from_fingerprint(json.loads(ds.attrs["medium"]))
     return ModalFit(N=int(ds.attrs["N"]), zeta=float(ds.attrs["zeta"]), t_window=float(ds.attrs["t_window"]),
                     tol=float(ds.attrs["tol"]), poles=np.asarray(ds.poles.values, dtype=float),
                     vectors=np.ascontiguousarray(ds.vectors.values, dtype=float),
                     error_t=float(ds.attrs["error_t"]), error_s=float(ds.attrs["error_s"]),
-                    blocks=int(ds.attrs["blocks"]), info=info)
+                    blocks=int(ds.attrs["blocks"]), info=info, medium=medium)
 
 
 def save_modal_fit(fit: ModalFit, path) -> Path:
@@ -778,7 +875,7 @@ def _case_request(case, t_end):
     zeta = float(case.medium.damping_ratio)
     t_win = float(case.time.end if t_end is None else t_end)
     tol = float(case.boundary.kernel_tolerance)
-    return N, zeta, t_win, tol, modal_hash(N, zeta, tol)
+    return N, zeta, t_win, tol, modal_hash(N, zeta, tol, medium=case.layering)
 
 
 def modal_store_path(case, t_end: float | None = None, store=None) -> Path | None:
@@ -794,7 +891,8 @@ def modal_store_path(case, t_end: float | None = None, store=None) -> Path | Non
 
 
 def modal_fit_for_case(case, t_end: float | None = None, progress=None, store=None) -> ModalFit:
-    """The modal fit of a ``bem`` case with the half-plane far field, from the far-field store or fitted and stored.
+    """The modal fit of a ``bem`` case's far field (the half-plane, or its proportionally damped layered medium),
+    from the far-field store or fitted and stored.
 
     N = ``case.lattice.N``, ζ = ``case.medium.damping_ratio``, window = ``t_end`` (default
     ``case.time.end``), tol = ``case.boundary.kernel_tolerance``. The store (:mod:`hexbem.cache`; root
@@ -820,7 +918,8 @@ def modal_fit_for_case(case, t_end: float | None = None, progress=None, store=No
         return fit
 
     def compute():
-        fit = modal_fit(N, zeta, t_win, tol, progress=progress)
+        lay = case.layering
+        fit = modal_fit(N, None if lay else zeta, t_win, tol, progress=progress, medium=lay)
         if not fit.reached:
             raise ValueError(f"requested accuracy not reached: modal fit estimate {fit.error_t:.2e} > tolerance "
                              f"{tol:.2e} (N = {N}, t_window = {t_win:g}, {fit.blocks} blocks); raise "

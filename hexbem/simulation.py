@@ -49,9 +49,14 @@ def check_layered(case) -> None:
     if b.far_field == "finite":
         raise UnsupportedCase("[boundary] far_field = 'finite' is the regular half-plane lattice to a fixed edge; "
                               "with [[medium.layers]] use far_field = 'half-plane' (the layered medium)")
-    if b.kernel == "recursive":
-        raise UnsupportedCase("[boundary] kernel = 'recursive' (the modal fit) is not available for "
-                              "[[medium.layers]] yet; set [boundary] kernel = \"direct\"")
+    if b.kernel == "recursive" and not lay.proportional:
+        from .modal import check_proportional
+
+        try:
+            check_proportional(lay)
+        except ValueError as exc:
+            raise UnsupportedCase(f"[boundary] kernel = 'recursive': {exc}; set [boundary] kernel = \"direct\" "
+                                  "(or damping ratios that make it equal)") from None
 
 
 def build_dae(case, N_total: int | None = None, kernel=None):

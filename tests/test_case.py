@@ -132,10 +132,13 @@ def test_info_prints_the_layers(tmp_path):
 
 
 def test_run_refuses_what_a_layered_medium_cannot_run_yet(tmp_path):
-    d = write(tmp_path, "[medium]\nbase = \"rigid\"\n[[medium.layers]]\nrows = 12\n[lattice]\nN = 4\n")
+    # one damping ratio in layers of different stiffness: C_e/K_e differs, no modal fit (the default kernel)
+    d = write(tmp_path, "[medium]\nbase = \"rigid\"\n[[medium.layers]]\nrows = 6\n[[medium.layers]]\nrows = 6\n"
+                        "youngs_modulus = 80e6\n[lattice]\nN = 4\n")
     proc = subprocess.run([sys.executable, "-m", "hexbem.cli", "run", str(d), "--quiet"], capture_output=True, text=True)
     assert proc.returncode == 2 and proc.stderr.count("\n") == 1 and "Traceback" not in proc.stderr
     assert "kernel = 'recursive'" in proc.stderr and 'kernel = "direct"' in proc.stderr
+    assert "not proportionally damped" in proc.stderr and "(here 0.2, 0.1)" in proc.stderr
     assert not (d / "results").exists()
 
 

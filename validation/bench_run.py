@@ -111,7 +111,9 @@ def main(argv=None) -> int:
         label_case = name if N_set is None else f"{name} at N = {N}"
         far = f'far_field = "{args.far_field}"' + (f"\nfar_field_N = {2 * N}" if args.far_field == "finite" else "")
         kernels = args.kernels or (["recursive"] if N >= 24 else ["direct", "recursive"])
-        variants = [(f"bem {args.far_field}, {k}", f'kind = "bem"\n{far}\nkernel = "{k}"') for k in kernels]
+        layered = "[[medium.layers]]" in (ROOT / "cases" / name / "case.toml").read_text()
+        far_label = "layered" if layered and args.far_field == "half-plane" else args.far_field
+        variants = [(f"bem {far_label}, {k}", f'kind = "bem"\n{far}\nkernel = "{k}"') for k in kernels]
         variants.append(("fixed at Γ", f'kind = "fixed"\nfixed_N = {N}'))
         if args.big:
             variants.append(("big fixed N = 45", 'kind = "fixed"\nfixed_N = 45'))
