@@ -137,10 +137,13 @@ def layered_section(s: Study, lin: LinearRuns) -> str:
     L = ["Soil layers on a rigid base (the paper's Section 5: a finite far field whose bottom reflects): "
          f"`{display_path(s.cases_dir / LAYER_CASE)}` ({cases[LAYER_CASE].layering.describe()}) and "
          f"`{display_path(s.cases_dir / TWO_LAYER_CASE)}` ({cases[TWO_LAYER_CASE].layering.describe()}, E and 4E), "
-         f"at N = {N}, t ≤ {t_end:g}. The layered Green's function closes each Fourier chain at the base; the "
-         "direct kernel inverts β(s) on the Bromwich line. Its checks against a brute-force strip, the far "
-         "field's lattice integrated in time and the half-plane are in `tests/test_layers.py` and "
-         "`tests/test_layered_kernel.py` (README, \"Layered soil on a rigid base\").", "",
+         f"at N = {N}, t ≤ {t_end:g}. The layered Green's function closes each Fourier chain at the base. The "
+         f"16-row layer runs on the modal fit (kernel = \"{cases[LAYER_CASE].boundary.kernel}\"; one damping ratio "
+         "in one layer is proportional damping), the two layers on the direct kernel (kernel = "
+         f"\"{cases[TWO_LAYER_CASE].boundary.kernel}\", which inverts β(s) on the Bromwich line; their C_e/K_e "
+         "differ, so no modal fit). Their checks against a brute-force strip, the far "
+         "field's lattice integrated in time and the half-plane are in `tests/test_layers.py`, "
+         "`tests/test_layered_kernel.py`, `tests/test_layered_modal.py` (README, \"Layered soil on a rigid base\").", "",
          "| comparison | case | receiver | measured | target | window | reproduce |",
          "| --- | --- | --- | --- | --- | --- | --- |"]
     for what, case, rec, e, target, window, cmd in rows:

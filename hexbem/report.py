@@ -337,8 +337,9 @@ def render(rep, plan, far_field, cmd_validate, lap_err, lap_cmd, lrec, fig7, fig
     for name, res in runner.results.items():
         ds, case = res.ds, res.case
         b = case.boundary
+        far = "layered" if case.layering is not None and b.far_field == "half-plane" else b.far_field
         bd = (f"fixed N = {b.fixed_N}" if b.kind == "fixed" else
-              f"bem, {b.far_field}" + (f" N_F = {b.far_field_N}" if b.far_field == "finite" else ""))
+              f"bem, {far}, {b.kernel}" + (f" N_F = {b.far_field_N}" if b.far_field == "finite" else ""))
         L.append(f"| {name} | {bd} | {case.lattice.N} | {float(ds.time.values[-1]):g} | "
                  f"{'yes' if res.complete else 'no: ' + str(ds.attrs.get('status', ''))} | "
                  f"{ds.attrs.get('solver_steps', '—')} | {ds.attrs.get('solver_events', '—')} | "
