@@ -176,7 +176,8 @@ class _LayeredSamples:
 def layered_kernel_hash(N: int, layering, dt: float, tol: float, **options) -> str:
     """SHA-256 (hex) of everything that determines a layered kernel's values on its grid."""
     opts = _options(options)
-    doc = {"code": LAYERED_KERNEL_CODE_VERSION, "N": int(N), **layering.fingerprint(), "dt": repr(float(dt)), "tol": repr(float(tol)), "method": "dehoog",
+    doc = {"code": LAYERED_KERNEL_CODE_VERSION, "N": int(N), **layering.fingerprint(),
+           "dt": repr(float(dt)), "tol": repr(float(tol)), "method": "dehoog",
            "options": {k: repr(v) for k, v in sorted(opts.items())}}
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
 

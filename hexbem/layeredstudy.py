@@ -60,8 +60,7 @@ def base_reflection_time(case, receiver, row: int | None = None) -> float:
 def _side_window(case, receiver, fixed_N: int) -> float:
     """The end of the fixed reference's window at ``receiver``: its side edges' first answer at the report's
     :data:`~hexbem.metrics.REFLECTION_SPEED` scaled to the fastest layer."""
-    fast = max(math.sqrt(layer.stiffness / layer.density) for layer in case.layering.layers)
-    return reflection_time(case.load.particle, receiver, fixed_N, 0.0, REFLECTION_SPEED * fast)
+    return reflection_time(case.load.particle, receiver, fixed_N, 0.0, REFLECTION_SPEED * case.layering.speed_ratio)
 
 
 def layered_section(s: Study, lin: LinearRuns) -> str:

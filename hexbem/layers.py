@@ -138,6 +138,11 @@ class Layering:
         return all(math.isclose(layer.loss, z, rel_tol=1e-13, abs_tol=0.0) for layer in self.layers)
 
     @property
+    def speed_ratio(self) -> float:
+        """max √(e/r) over the layers: the fastest layer's wave speeds relative to the top layer's."""
+        return max(math.sqrt(layer.stiffness / layer.density) for layer in self.layers)
+
+    @property
     def homogeneous(self) -> bool:
         """One unbounded layer with the top's properties: the half-plane itself."""
         return len(self.layers) == 1 and not self.rigid

@@ -322,12 +322,13 @@ def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
                 raise RuntimeError(f"block Lanczos: the Krylov space of the far field from Γ is exhausted at "
                                    f"block {j + 1}; the far field should be unbounded")
             deflated += R.shape[1] - keep
+            strength = np.abs(np.diag(R))[:keep]
             B = np.empty((keep, R.shape[1]))
             B[:, piv] = R[:keep]                               # W = Qn[:, :keep] B up to the dropped directions
             Qn, R = Qn[:, :keep], B
-            min_sub = min(min_sub, float(np.abs(np.diag(R[:, piv])).min()))
         else:
-            min_sub = min(min_sub, float(np.abs(np.diag(R)).min()))
+            strength = np.abs(np.diag(R))
+        min_sub = min(min_sub, float(strength.min()))
         sub.append(R)
         Qp, Bp = Q, R
         Q = np.zeros((D, Qn.shape[1]))
@@ -529,9 +530,7 @@ def blocks_for_window(t_window: float, speed: float = 1.0) -> int:
 def medium_speed(medium) -> float:
     """max √(e/r) over the layers (1 for the half-plane, ``medium`` None): the far field's fastest waves
     relative to the top layer's, which set how soon a k-block chain's end answers (:func:`blocks_for_window`)."""
-    if medium is None:
-        return 1.0
-    return max(math.sqrt(layer.stiffness / layer.density) for layer in medium.layers)
+    return 1.0 if medium is None else medium.speed_ratio
 
 
 @dataclass(frozen=True, eq=False)
@@ -660,7 +659,8 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
     The half-plane with damping ratio ``zeta`` (default 0.2), or a proportionally damped layered
     ``medium`` (:class:`hexbem.layers.Layering`; ζ is then its common ζ′, the top layer's damping ratio:
     leave ``zeta`` out). Block Gauss quadrature of the Stieltjes measure of β0 (module docstring): k
-    blocks, starting from :func:`blocks_for_window` with the medium's :func:`medium_speed` (or ``blocks``), grown by :data:`BLOCK_DELTA` while the estimate
+    blocks, starting from :func:`blocks_for_window` with the medium's :func:`medium_speed` (or ``blocks``),
+    grown by :data:`BLOCK_DELTA` while the estimate
     ``error_t`` (β̈ of k against k − Δ blocks on the grid ``dt_check``) exceeds ``tol``, at most
     ``max_growth`` times (with ``blocks`` given: exactly that many, no growth). If the estimate still
     exceeds ``tol`` the result has ``reached`` False (this function does not refuse,
@@ -918,8 +918,7 @@ def modal_fit_for_case(case, t_end: float | None = None, progress=None, store=No
         return fit
 
     def compute():
-        lay = case.layering
-        fit = modal_fit(N, None if lay else zeta, t_win, tol, progress=progress, medium=lay)
+        fit = modal_fit(N, zeta, t_win, tol, progress=progress, medium=case.layering)
         if not fit.reached:
             raise ValueError(f"requested accuracy not reached: modal fit estimate {fit.error_t:.2e} > tolerance "
                              f"{tol:.2e} (N = {N}, t_window = {t_win:g}, {fit.blocks} blocks); raise "

@@ -49,7 +49,7 @@ def check_layered(case) -> None:
     if b.far_field == "finite":
         raise UnsupportedCase("[boundary] far_field = 'finite' is the regular half-plane lattice to a fixed edge; "
                               "with [[medium.layers]] use far_field = 'half-plane' (the layered medium)")
-    if b.kernel == "recursive" and not lay.proportional:
+    if b.kernel == "recursive":
         from .modal import check_proportional
 
         try:
