@@ -62,26 +62,31 @@ Neither estimate uses the direct kernel; tests/test_modal.py and validation/benc
 against it and against
 :func:`hexbem.boundary.compliance`.
 
-Costs and figures (validation/bench_modal.py, this 2-core machine, load ≈ 2, OPENBLAS_NUM_THREADS=1)
-------------------------------------------------------------------------------------------------
+Costs and figures (this 2-core machine, BLAS on both cores)
+-----------------------------------------------------------
 The expensive part is split from the cheap one and cached: :func:`lanczos_coefficients` (sparse
 products on the patch; independent of ζ, t_window and tol; kept in memory per N) and
-:func:`gauss_quadrature` (dense ``eigh`` of T_k per mirror parity, O((k n/2)³)). The mirror symmetry
-x → −x of the far field splits Γ into a symmetric and an antisymmetric half of n/2 dofs each, which
-makes the eigenproblems 8× cheaper than one of size k n. ζ = 0.2, tol = 1e-8, errors of β̈ against
-:func:`hexbem.kernel.compute_kernel` (max abs / max|β̈|), of β(s) against
-:func:`hexbem.boundary.compliance` at :func:`check_points`:
+:func:`gauss_quadrature`: per mirror parity, the eigenvalues and the first block row of the eigenvectors of
+T_k by band reduction with those rows tracked (:mod:`hexbem.bandeig`, O((k b)² b) for b = n/2, in place of
+the O((k b)³) of a dense ``eigh``, which also returned the k b − b rows that are not used). The mirror
+symmetry x → −x of the far field splits Γ into a symmetric and an antisymmetric half of n/2 dofs each,
+and the two parities' (and the k and k − Δ quadratures') eigen-solves run on two threads.
+ζ = 0.2, tol = 1e-8; the β̈ and β(s) columns are errors against :func:`hexbem.kernel.compute_kernel`
+(max abs / max|β̈|) and :func:`hexbem.boundary.compliance` at :func:`check_points`, measured with the
+dense eigen-solve (validation/bench_modal.py; the band eigen-solve agrees with it to 1e-13,
+tests/test_bandeig.py); wall times and peak memory (``python /usr/bin/time``) with the band eigen-solve,
+and, in the last column, the dense one it replaced (OPENBLAS_NUM_THREADS=1, load ≈ 2):
 
-====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
-N     t_window  blocks  P      error_t    β̈ to t_w   β(s)        wall     (Lanczos / eigh / estimate)
-====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
-8     100       54      2700   1.8e-9     1.4e-11     3.4e-14     6.7 s    1.5 / 2.6 / 1.1 s
-8     200       97      4850   2.6e-11    1.1e-10     4.3e-13     28 s     7.8 / 14 / 3.6 s
-12    100       54      3996   1.6e-9     3.8e-11     3.4e-14     17 s     2.8 / 7.9 / 2.3 s
-12    200       97      7178   2.2e-11    7.9e-11     3.6e-13     88 s     18 / 55 / 8 s
-24    100       54      7884   1.3e-9     (not run)   2.7e-14     86 s     10 / 45 / 7 s
-24    200       97      14162  1.7e-11    (not run)   (not run)   446 s    49 / 301 / 28 s
-====  ========  ======  =====  =========  ==========  ==========  =======  ==========================
+====  ========  ======  =====  =========  ==========  ==========  =======  ====================  ======  ==========
+N     t_window  blocks  P      error_t    β̈ to t_w   β(s)        wall     Lanczos / eigen / est  memory  dense eigh
+====  ========  ======  =====  =========  ==========  ==========  =======  ====================  ======  ==========
+8     100       54      2700   1.8e-9     1.4e-11     3.4e-14     4.3 s    2.0 / 1.5 / 0.7 s     268 MB  6.7 s
+8     200       97      4850   2.6e-11    1.1e-10     4.3e-13     12 s     4.2 / 4.4 / 2.9 s     290 MB  28 s
+12    100       54      3996   1.6e-9     3.8e-11     3.4e-14     10 s     4.9 / 3.3 / 1.7 s     352 MB  17 s
+12    200       97      7178   2.2e-11    7.9e-11     3.6e-13     23 s     6.9 / 10 / 4.9 s      372 MB  88 s
+24    100       54      7884   1.3e-9     (not run)   2.7e-14     33 s     10 / 16 / 6.4 s       625 MB  86 s
+24    200       97      14162  1.7e-11    (not run)   (not run)   97 s     28 / 55 / 13 s        840 MB  446 s
+====  ========  ======  =====  =========  ==========  ==========  =======  ====================  ======  ==========
 
 The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9 and 1.4e-9; for N = 24
 the direct kernel was not computed: more than 20 min on the shared machine). A fit
@@ -137,7 +142,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import threading
 import time as _time
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Mapping
@@ -147,6 +154,7 @@ import scipy.linalg as sla
 import scipy.sparse as sp
 
 from . import __version__
+from . import bandeig
 from . import geometry as geo
 from . import greens as gr
 from .farfield import far_field_patch, layered_far_field_patch
@@ -396,23 +404,13 @@ def _prefix(c: LanczosCoefficients, k: int) -> LanczosCoefficients:
 # The cheap part: Gauss quadrature from the recurrence, and the modal series
 # ---------------------------------------------------------------------------------------------
 
-def _block_jacobi(c: LanczosCoefficients, k: int) -> np.ndarray:
-    at = np.concatenate([[0], np.cumsum([d.shape[0] for d in c.diag[:k]])])
-    T = np.zeros((at[-1], at[-1]))
-    for j in range(k):
-        T[at[j]:at[j + 1], at[j]:at[j + 1]] = c.diag[j]
-        if j + 1 < k:
-            T[at[j + 1]:at[j + 2], at[j]:at[j + 1]] = c.sub[j]
-            T[at[j]:at[j + 1], at[j + 1]:at[j + 2]] = c.sub[j].T
-    return T
-
-
-def _parity_quadrature(c: LanczosCoefficients, k: int):
-    """(poles, U): Ritz values of T_k and the first block rows of its eigenvectors (b, k b)."""
+def _parity_quadrature(c: LanczosCoefficients, k: int, lock=None):
+    """(poles, U): Ritz values of the k-block Jacobi matrix T_k and the first block rows of its eigenvectors
+    (b, Σ b_j), by band reduction with the first block rows tracked (:mod:`hexbem.bandeig`, O((k b)² b))."""
     if k > c.blocks:
         raise ValueError(f"{k} blocks requested, {c.blocks} computed")
-    theta, Y = sla.eigh(_block_jacobi(c, k), driver="evd", overwrite_a=True, check_finite=False)
-    return theta, np.ascontiguousarray(Y[: c.diag[0].shape[0]])
+    band, width = bandeig.block_band_storage(c.diag[:k], c.sub[: k - 1])
+    return bandeig.first_rows_eigh(band, c.diag[0].shape[0], width, lock=lock)
 
 
 def gauss_quadrature(coefficients, k: int):
@@ -445,8 +443,10 @@ def modal_compliance(s, poles, vectors, zeta: float) -> np.ndarray:
     s = np.asarray(s, dtype=complex)
     lam = np.asarray(poles, dtype=float)
     V = np.asarray(vectors, dtype=float)
-    den = s.ravel()[:, None] ** 2 + 2 * zeta * lam[None, :] * s.ravel()[:, None] + lam[None, :]
-    out = np.einsum("iq,pq,jq->pij", V, 1.0 / den, V, optimize=True)
+    inv = 1.0 / (s.ravel()[:, None] ** 2 + 2 * zeta * lam[None, :] * s.ravel()[:, None] + lam[None, :])
+    out = np.empty((inv.shape[0], V.shape[0], V.shape[0]), dtype=complex)
+    for p, w in enumerate(inv):                  # two real GEMMs per point (an einsum path was 10× slower)
+        out[p] = (V * w.real) @ V.T + 1j * ((V * w.imag) @ V.T)
     return out.reshape(s.shape + (V.shape[0], V.shape[0]))
 
 
@@ -682,25 +682,36 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
     cache = {}
     solves = {"done": 0, "total": 2 * len(coeffs)}
 
-    def quads(kk):
+    def quads(*kks):
         nonlocal coeffs
-        if kk not in cache:
-            if kk > coeffs[0].blocks:
-                coeffs = lanczos_coefficients(N, min(budget, kk + BLOCK_DELTA), progress, medium)
-            a = _time.perf_counter()
-            out = []
-            for c in coeffs:
-                out.append(_parity_quadrature(c, kk))
-                solves["done"] += 1
-                if progress is not None:
-                    progress(solves["done"], max(solves["total"], solves["done"]), "eigen-solve")
-            cache[kk] = tuple(out)
-            timing["eigh"] += _time.perf_counter() - a
-        return cache[kk]
+        todo = [kk for kk in kks if kk not in cache]
+        if todo and max(todo) > coeffs[0].blocks:
+            coeffs = lanczos_coefficients(N, min(budget, max(todo) + BLOCK_DELTA), progress, medium)
+        a = _time.perf_counter()
+        jobs = [(kk, i) for kk in todo for i in range(len(coeffs))]
+        done = {}
+        # The band reductions release the GIL (hexbem.bandeig): the eigen-solves of the two parities (and of
+        # the k and k − Δ quadratures) run on two threads. Progress is reported from this thread only.
+        lock = threading.Lock()
+        with ThreadPoolExecutor(max_workers=max(1, min(2, len(jobs)))) as pool:
+            futures = {pool.submit(_parity_quadrature, coeffs[i], kk, lock): (kk, i) for kk, i in jobs}
+            try:
+                for f in as_completed(futures):
+                    done[futures[f]] = f.result()
+                    solves["done"] += 1
+                    if progress is not None:
+                        progress(solves["done"], max(solves["total"], solves["done"]), "eigen-solve")
+            except BaseException:
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+        for kk in todo:
+            cache[kk] = tuple(done[(kk, i)] for i in range(len(coeffs)))
+        timing["eigh"] += _time.perf_counter() - a
+        return tuple(cache[kk] for kk in kks)
 
     history = []
     while True:
-        fine, coarse = quads(k), quads(k - BLOCK_DELTA)
+        fine, coarse = quads(k, k - BLOCK_DELTA)
         a = _time.perf_counter()
         err_t, err_hist, peak_hist = _estimate_t(coeffs, fine, coarse, zeta, t)
         timing["estimate"] += _time.perf_counter() - a
