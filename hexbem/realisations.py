@@ -65,7 +65,7 @@ def realisations_section(plan: Plan, runner, out: Path, cases_dir: Path, far_fie
     from .runner import progress_bar
     from .sweep import load_sweep, variants
     from .sweepfigures import sweep_figures
-    from .sweepsummary import build_summary
+    from .sweepsummary import build_summary, in_statistics
     from .tomltext import merge
 
     case, spec = load_sweep(cases_dir / plan.realisations_case)
@@ -115,9 +115,7 @@ def realisations_section(plan: Plan, runner, out: Path, cases_dir: Path, far_fie
               "triangle (particles passed through each other, so the model is outside its validity from then on) "
               "and " + ("are" if len(inverted) > 1 else "is") + " left out of the "
               "distributions: " + ", ".join(inverted) + ".", ""]
-    valid = {str(n) for n, st, k in zip(summary.variant_name.values, summary.status.values,
-                                        summary.inverted_triangles.values if "inverted_triangles" in summary
-                                        else np.zeros(len(names), int)) if st == "ok" and k == 0}
+    valid = {str(n) for n, keep in zip(summary.variant_name.values, in_statistics(summary)) if keep}
     L += ["| F̂ (MN) | quantity | the paper (its lattice) | shipped realisation | median [5 %, 95 %] over seeds | "
           "mean ± std | realisations |", "| --- | --- | --- | --- | --- | --- | --- |"]
     for amp in amps:

@@ -2,10 +2,13 @@
 
 - ``envelope-<receiver>.png``: u_z of each receiver against time for every group (the combinations of the
   keys other than ``statistics_over``): the 5–95 % band over the realisations and the median;
-- ``events.png``: histograms over the complete variants of the number of events of each kind, per group;
+- ``events.png``: histograms of the number of events of each kind, per group;
 - ``final-displacement.png``: histogram of the final u_z of the first receiver, per group;
 - ``element-frequency.png``: the lattice (regular positions) with each element coloured by the share of the
   group's realisations in which it locked (left) and slipped (right).
+
+Every figure is over the variants that enter the summary's statistics (:func:`hexbem.sweepsummary.in_statistics`:
+complete, no inverted triangle); a figure's title says how many were left out.
 
 All quantities dimensionless (ℓ, 1/ω0), with SI on secondary axes where the summary carries the scale.
 """
@@ -20,6 +23,7 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from .plots import save_figure
+from .sweepsummary import in_statistics
 
 __all__ = ["sweep_figures"]
 
@@ -28,6 +32,12 @@ def _group_label(summary, g: int) -> str:
     keys = [c for c in summary.coords if str(c).startswith("group:")]
     return ", ".join(f"{k[6:]} = {summary[k].values[g]:g}" if isinstance(summary[k].values[g], (int, float, np.number))
                      else f"{k[6:]} = {summary[k].values[g]}" for k in keys) or "all variants"
+
+
+def _left_out(summary) -> str:
+    """A title's note on the complete variants left out of the statistics (an inverted triangle), or ""."""
+    n = int(((summary.status.values == "ok") & ~in_statistics(summary)).sum())
+    return f"\n({n} complete variant{'s' if n != 1 else ''} with an inverted triangle left out)" if n else ""
 
 
 def envelope_figure(summary, receiver: str) -> Figure:
@@ -45,15 +55,16 @@ def envelope_figure(summary, receiver: str) -> Figure:
     ax.axhline(0.0, color="0.5", lw=0.6)
     ax.set_xlabel("t (units of 1/ω0)")
     ax.set_ylabel(f"u_z {receiver} / ℓ (+: into the medium)")
-    ax.set_title(f"{summary.attrs.get('sweep', 'sweep')}: u_z at {receiver} over {summary.attrs['statistics_over']}")
+    ax.set_title(f"{summary.attrs.get('sweep', 'sweep')}: u_z at {receiver} over {summary.attrs['statistics_over']}"
+                 + _left_out(summary))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     return fig
 
 
 def events_figure(summary) -> Figure:
-    """Histograms of the event counts by kind over the complete variants, per group."""
-    ok = summary.status == "ok"
+    """Histograms of the event counts by kind over the variants in the statistics, per group."""
+    ok = in_statistics(summary)
     kinds = [k for k in range(summary.sizes["transition"]) if int(summary.event_count[:, k].sum()) > 0] or [0]
     cols = min(3, len(kinds))
     rows = math.ceil(len(kinds) / cols)
@@ -63,8 +74,8 @@ def events_figure(summary) -> Figure:
     for ax, k in zip(axes, kinds):
         counts = summary.event_count[:, k].values
         for g in range(summary.sizes["group"]):
-            member = ok.values & np.all([summary[key[6:]].values == summary[key].values[g] for key in keys], axis=0) \
-                if keys else ok.values
+            member = ok & np.all([summary[key[6:]].values == summary[key].values[g] for key in keys], axis=0) \
+                if keys else ok
             if member.any():
                 ax.hist(counts[member], bins=np.arange(counts.max() + 2) - 0.5, alpha=0.6,
                         label=_group_label(summary, g))
@@ -74,17 +85,17 @@ def events_figure(summary) -> Figure:
     for ax in axes[len(kinds):]:
         ax.set_visible(False)
     axes[0].legend(fontsize=7)
-    fig.suptitle(f"{summary.attrs.get('sweep', 'sweep')}: state events by kind")
+    fig.suptitle(f"{summary.attrs.get('sweep', 'sweep')}: state events by kind" + _left_out(summary))
     return fig
 
 
 def final_displacement_figure(summary) -> Figure:
-    """Histogram of the final u_z of the first receiver over the complete variants, per group."""
+    """Histogram of the final u_z of the first receiver over the variants in the statistics, per group."""
     fig = Figure(figsize=(7.0, 3.6), layout="constrained")
     ax = fig.subplots()
     receiver = str(summary.receiver.values[0])
     u = summary.final_displacement.sel(receiver=receiver, component="z").values
-    ok = (summary.status == "ok").values
+    ok = in_statistics(summary)
     keys = [c for c in summary.coords if str(c).startswith("group:")]
     for g in range(summary.sizes["group"]):
         member = ok & (np.all([summary[key[6:]].values == summary[key].values[g] for key in keys], axis=0)
@@ -93,7 +104,7 @@ def final_displacement_figure(summary) -> Figure:
             ax.hist(u[member], bins=12, alpha=0.6, label=_group_label(summary, g))
     ax.set_xlabel(f"final u_z {receiver} / ℓ (+: into the medium)")
     ax.set_ylabel("realisations")
-    ax.set_title(f"{summary.attrs.get('sweep', 'sweep')}: final displacement at {receiver}")
+    ax.set_title(f"{summary.attrs.get('sweep', 'sweep')}: final displacement at {receiver}" + _left_out(summary))
     ax.legend(fontsize=8)
     return fig
 
@@ -120,7 +131,7 @@ def element_frequency_figure(summary, run) -> Figure:
         ax.set_title(f"share of realisations in which the element {title}")
         fig.colorbar(lines, ax=ax, shrink=0.8)
     fig.suptitle(f"{summary.attrs.get('sweep', 'sweep')}: {_group_label(summary, g)} "
-                 f"({int(summary.group_size[g])} realisations)")
+                 f"({int(summary.group_size[g])} realisations)" + _left_out(summary))
     return fig
 
 

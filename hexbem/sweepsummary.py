@@ -17,7 +17,9 @@ and the statistics over ``statistics_over`` (default ``lattice.seed``) for every
 other varied keys (the ``group`` dimension, with those keys as coordinates ``group:<key>``): the mean,
 standard deviation and 5 %, 50 %, 95 % quantiles (``statistic`` dimension) of the receiver histories and
 the final values (``*_stats``), and ``lock_probability``, ``slip_probability`` ``(group, element)``: the
-share of the group's complete variants in which each element locked / slipped at least once.
+share of the group's variants in which each element locked / slipped at least once. The statistics are over
+the variants of ``in_statistics(variant)`` (:func:`in_statistics`): complete and without an inverted triangle
+(``group_size`` counts them).
 Quantities are dimensionless like the runs' (``si_scale`` attributes kept).
 """
 
@@ -30,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-__all__ = ["build_summary", "TRANSITIONS", "STATISTICS"]
+__all__ = ["build_summary", "in_statistics", "TRANSITIONS", "STATISTICS"]
 
 STATE_NAMES = ("stick", "slip", "lock")
 TRANSITIONS = tuple((a, b) for a in range(3) for b in range(3) if a != b)
@@ -154,12 +156,27 @@ def build_summary(spec, variants, runs_dir, names, attrs=None) -> xr.Dataset:
     return _with_statistics(out, spec)
 
 
+def in_statistics(summary: xr.Dataset) -> np.ndarray:
+    """(variant,) bool: the variants that enter the statistics and the sweep's figures — complete (status "ok")
+    and without an inverted near-field triangle (after an inversion particles have passed through each
+    other and the run is outside the model's validity, :mod:`hexbem.diagnostics`)."""
+    if "in_statistics" in summary:
+        return summary.in_statistics.values.astype(bool)
+    ok = summary.status.values == "ok"
+    if "inverted_triangles" in summary:
+        ok &= summary.inverted_triangles.values == 0
+    return ok
+
+
 def _with_statistics(out: xr.Dataset, spec) -> xr.Dataset:
     """Add the statistics over ``spec.statistics_over`` for every combination of the other varied keys."""
     if "receiver_displacement" not in out:
         return out
     others = [k for k in spec.keys if k != spec.statistics_over]
-    ok = (out.status == "ok").values
+    ok = in_statistics(out)
+    out["in_statistics"] = ("variant", ok.astype(np.int8),
+                            {"long_name": "the variant enters the statistics: complete, and no triangle inverted",
+                             "flag_values": np.array([0, 1], dtype=np.int8), "flag_meanings": "left_out included"})
     keys = [tuple(out[k].values[i].item() for k in others) for i in range(out.sizes["variant"])]
     groups = list(dict.fromkeys(keys))
     stat = {name: [] for name in ("receiver_displacement", "final_displacement", "event_count")}
@@ -185,10 +202,10 @@ def _with_statistics(out: xr.Dataset, spec) -> xr.Dataset:
                                                            "long_name": f"{out[name].attrs.get('long_name', name)}: "
                                                                         f"statistics over {spec.statistics_over}"})
     out["lock_probability"] = (("group", "element"), np.asarray(lock_p),
-                               {"units": "1", "long_name": "share of the group's complete variants in which the "
-                                                           "element locked at least once"})
+                               {"units": "1", "long_name": "share of the group's variants in the statistics in "
+                                                           "which the element locked at least once"})
     out["slip_probability"] = (("group", "element"), np.asarray(slip_p),
-                               {"units": "1", "long_name": "share of the group's complete variants in which the "
-                                                           "element slipped at least once"})
-    out["group_size"] = ("group", np.array(n_ok), {"long_name": "complete variants in the group"})
+                               {"units": "1", "long_name": "share of the group's variants in the statistics in "
+                                                           "which the element slipped at least once"})
+    out["group_size"] = ("group", np.array(n_ok), {"long_name": "variants of the group in the statistics (complete, no inverted triangle)"})
     return out

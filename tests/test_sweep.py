@@ -319,3 +319,38 @@ def test_the_engine_leaves_the_dask_configuration_alone(swept):
     import dask
 
     assert dask.config.get("scheduler", None) is None
+
+
+def test_inverted_realisations_are_left_out_of_statistics_and_figures(tmp_path):
+    """A complete variant that inverted a triangle is outside the model's validity: the statistics, group sizes,
+    histograms and envelopes leave it out (and say so), like the report's table."""
+    import types
+
+    import xarray as xr
+
+    from hexbem import sweepfigures
+    from hexbem.sweepsummary import _with_statistics, in_statistics
+
+    n = 4
+    u = np.array([1.0, 2.0, 100.0, 3.0])                  # variant 2 (inverted) would dominate the mean
+    s = xr.Dataset({
+        "status": ("variant", np.array(["ok", "ok", "ok", "failed"], dtype=object)),
+        "inverted_triangles": ("variant", [0, 0, 2, 0]),
+        "receiver_displacement": (("variant", "time", "receiver", "component"),
+                                  np.broadcast_to(u[:, None, None, None], (n, 3, 1, 2)).copy()),
+        "final_displacement": (("variant", "receiver", "component"), np.broadcast_to(u[:, None, None], (n, 1, 2)).copy()),
+        "event_count": (("variant", "transition"), np.array([[1, 0], [2, 0], [50, 1], [0, 0]])),
+        "element_locks": (("variant", "element"), np.array([[0, 1], [0, 1], [1, 1], [0, 0]])),
+        "element_slips": (("variant", "element"), np.zeros((n, 2), int)),
+    }, coords={"lattice.seed": ("variant", np.arange(n)), "time": [0.0, 1.0, 2.0], "receiver": ["(0, 0)"],
+               "component": ["x", "z"], "transition": ["stick→slip", "slip→lock"],
+               "variant_name": ("variant", [f"v{i}" for i in range(n)])})
+    out = _with_statistics(s, types.SimpleNamespace(keys=("lattice.seed",), statistics_over="lattice.seed"))
+    assert list(in_statistics(out)) == [True, True, False, False] and int(out.group_size[0]) == 2
+    st = out.final_displacement_stats.sel(receiver="(0, 0)", component="z", group=0)
+    assert float(st.sel(statistic="mean")) == pytest.approx(1.5)
+    assert float(out.lock_probability.sel(group=0, element=0)) == 0.0          # only the inverted one locked it
+    assert "1 complete variant with an inverted triangle left out" in sweepfigures._left_out(out)
+    fig = sweepfigures.final_displacement_figure(out)
+    counts = sum(p.get_height() for p in fig.axes[0].patches)
+    assert counts == 2

@@ -1,0 +1,130 @@
+"""Benchmark of how hexbem's cost grows with the near field: the modal fit, the run, and the run with Γ fixed.
+
+Usage::
+
+    python validation/bench_scale.py [--N 8 12 24 48] [--t-end 200] [--store DIR]
+
+For each N it takes ``cases/nonlinear-N{N}-2MN`` (matched inside N = 8, 2 MN, the recursive far field) and
+measures, each in its own subprocess so that its peak resident memory is its own:
+
+* the modal fit of the half-plane for the window t_end, in a fresh far-field store (``--store``, default a
+  temporary directory: nothing cached), its wall time, peak memory, blocks and number of modes;
+* the run with that fit (loaded from the store), to t_end: wall time, peak memory, IDA steps, Jacobians
+  (factorisations) and events;
+* the same near field with Γ held fixed (``kind = "fixed"``, ``fixed_N = N``): the boundary overhead is
+  the ratio of the two run times.
+
+Then the growth exponent of each against the number of particles, the slope of a least-squares fit of
+log(cost) on log(particles) over the measured N (two N give the exponent between them). The table
+lists the machine, its load and the command. Children run with one BLAS thread except the fit's
+(``OPENBLAS_NUM_THREADS`` unset: the fit's eigen-solves use two threads, hexbem.modal).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_run import run_one  # noqa: E402  (the run child and its case variants, shared with bench_run)
+
+FIT_CHILD = r"""
+import json, os, resource, sys, time
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+from hexbem.case import load_case
+from hexbem.modal import modal_fit_for_case
+case = load_case(sys.argv[1])
+t0 = time.perf_counter()
+fit = modal_fit_for_case(case, float(sys.argv[2]))
+wall = time.perf_counter() - t0
+print(json.dumps({"wall": wall, "origin": fit.info["origin"], "blocks": fit.blocks, "modes": fit.n_poles,
+                  "error_t": fit.error_t, "lanczos": fit.info.get("time_lanczos"),
+                  "eigen": fit.info.get("time_eigh"), "estimate": fit.info.get("time_estimate"),
+                  "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
+"""
+
+
+def fit_one(case_dir: Path, t_end: float, env: dict) -> dict:
+    out = subprocess.run([sys.executable, "-c", FIT_CHILD, str(case_dir), str(t_end)], capture_output=True,
+                         text=True, env=env, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def exponent(xs, ys) -> float:
+    """Least-squares slope of log y on log x (nan with fewer than two points)."""
+    pts = [(math.log(x), math.log(y)) for x, y in zip(xs, ys) if x > 0 and y and y > 0]
+    if len(pts) < 2:
+        return float("nan")
+    mx = sum(p[0] for p in pts) / len(pts)
+    my = sum(p[1] for p in pts) / len(pts)
+    return sum((p[0] - mx) * (p[1] - my) for p in pts) / sum((p[0] - mx) ** 2 for p in pts)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--N", nargs="+", type=int, default=[8, 12, 24, 48], help="near-field dimensions")
+    parser.add_argument("--t-end", type=float, default=200.0, help="simulated time and fit window (default 200)")
+    parser.add_argument("--store", default=None, help="far-field store for the fits (default: a fresh temporary one)")
+    args = parser.parse_args(argv)
+    for N in args.N:
+        if not (ROOT / "cases" / f"nonlinear-N{N}-2MN" / "case.toml").is_file():
+            parser.error(f"--N: no case cases/nonlinear-N{N}-2MN/case.toml (shipped: N = 8, 12, 24, 48)")
+    print(f"machine: {platform.machine()} {platform.processor() or ''}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}, load average at start {os.getloadavg()[0]:.1f}")
+    print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
+    print()
+    cols = ("N", "particles", "fit (s)", "fit Lanczos / eigen / estimate (s)", "fit peak (MB)", "blocks", "modes",
+            "run (s)", "run peak (MB)", "steps", "Jacobians", "events", "fixed at Γ (s)", "fixed steps",
+            "fixed Jacobians", "overhead")
+    print("| " + " | ".join(cols) + " |")
+    print("| --- " * len(cols) + "|")
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        store = Path(args.store) if args.store else Path(tmp) / "store"
+        saved = os.environ.get("HEXBEM_CACHE_DIR")
+        os.environ["HEXBEM_CACHE_DIR"] = str(store)      # the run children (bench_run.run_one) find the fit here
+        try:
+            for N in args.N:
+                name = f"nonlinear-N{N}-2MN"
+                env = dict(os.environ)
+                env.pop("OPENBLAS_NUM_THREADS", None)
+                f = fit_one(ROOT / "cases" / name, args.t_end, env)
+                r = run_one(name, 'kind = "bem"\nkernel = "recursive"', args.t_end)
+                x = run_one(name, f'kind = "fixed"\nfixed_N = {N}', args.t_end)
+                row = dict(N=N, particles=r["particles"], fit=f["wall"], fit_peak=f["peak_mb"], run=r["wall"],
+                           run_peak=r["peak_mb"], steps=r["steps"], jac=r["jacobians"], events=r["events"],
+                           fixed=x["wall"], fixed_steps=x["steps"], fixed_jac=x["jacobians"])
+                rows.append(row)
+                split = " / ".join(f"{f[k]:.1f}" for k in ("lanczos", "eigen", "estimate"))
+                print(f"| {N} | {r['particles']} | {f['wall']:.1f}{'' if f['origin'] == 'computed' else ' (reused)'} "
+                      f"| {split} | {f['peak_mb']:.0f} | {f['blocks']} | {f['modes']} | {r['wall']:.1f} | "
+                      f"{r['peak_mb']:.0f} | {r['steps']} | {r['jacobians']} | {r['events']} | {x['wall']:.1f} | "
+                      f"{x['steps']} | {x['jacobians']} | {r['wall'] / x['wall']:.2f} |", flush=True)
+        finally:
+            if saved is None:
+                os.environ.pop("HEXBEM_CACHE_DIR", None)
+            else:
+                os.environ["HEXBEM_CACHE_DIR"] = saved
+    if len(rows) >= 2:
+        p = [r["particles"] for r in rows]
+        print()
+        print("growth exponent against the number of particles (slope of log cost on log particles, "
+              f"N = {', '.join(str(r['N']) for r in rows)}):")
+        print("| fit time | fit memory | run time | run memory | steps | Jacobians | fixed-at-Γ time |")
+        print("| --- | --- | --- | --- | --- | --- | --- |")
+        print("| " + " | ".join(f"{exponent(p, [r[k] for r in rows]):.2f}" for k in
+                                ("fit", "fit_peak", "run", "run_peak", "steps", "jac", "fixed")) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
