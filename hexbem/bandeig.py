@@ -25,8 +25,10 @@ agree with a dense ``eigh`` to rounding (tests/test_bandeig.py: 1e-13 of the lar
 The rotations are a long sequential loop of small scalar updates: they are compiled with numba
 (:func:`numba.njit`, cached on disk after the first call, ≈ 1.5 s). Measured on this 2-core machine
 (one BLAS thread) for the block Jacobi matrix of the half-plane at N = 24, 97 blocks (n = 7081, b = m = 73):
-dense ``scipy.linalg.eigh`` (``evd``) 86 s and 0.8 GB; this module ≈ 30 s (reduction ≈ 15–20 s, MRRR ≈ 10 s)
-and 0.45 GB (the n × n matrix Z of MRRR is its largest array).
+dense ``scipy.linalg.eigh`` (``evd``) 86 s and 0.8 GB (T and Y); this module 20–30 s (the reduction 10–20 s as
+the machine's speed drifts, 5 s of it for the tracked rows; MRRR 10 s), its largest array MRRR's n × n Z
+(0.4 GB). At N = 48 (n = 14065, b = 145) the flops say ≈ 8× for the reduction and ≈ 4× for MRRR; measured
+(validation/bench_scale.py) the fit's four solves on two threads took 485 s together.
 
 >>> rng = np.random.default_rng(1)
 >>> A = rng.standard_normal((30, 30)); A = A + A.T

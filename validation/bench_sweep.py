@@ -1,6 +1,7 @@
 """Benchmark of sweeps: throughput on one and two Dask workers against a plain loop of `hexbem run`.
 
     python validation/bench_sweep.py [--variants 8] [--t-end 30] [--case cases/nonlinear-N8-2MN] [--no-loop]
+                                     [--repeat R]
 
 The variants are ``--variants`` seeds of the case (bem, recursive far field) to ``--t-end``. Each
 configuration starts from an empty far-field store, so the table also shows how often the far field was
@@ -9,6 +10,11 @@ wall time minus the variants' own run time spread over the workers, per variant,
 variant's mean run time, split into the idle tail (workers waiting for the last variants, from the results
 files' finishing times) and the rest, scheduling and IO (target ≤ 2 %); and the speed-up of two workers
 over one (target ≥ 1.8; validation/bench_contention.py measures the ceiling two processes reach here).
+
+This VM's speed drifts by 10–20 % over minutes, more than the effect measured. With ``--repeat R`` the
+one- and two-worker sweeps run R times, interleaved in the order 1, 2, 2, 1, 1, 2, … (an ABBA design, which
+cancels a drift linear in time within each pair of repetitions), and the speed-up is given per adjacent pair
+(the two configurations a few minutes apart) with its median and range.
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import argparse
 import os
 import platform
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -31,9 +38,9 @@ from hexbem.sweep import parse_sweep, variants  # noqa: E402
 from hexbem.case import load_case  # noqa: E402
 
 
-def sweep_run(case, spec, workers: int, work: Path) -> dict:
-    store = work / f"store-{workers}"
-    engine = Engine(work / f"runs-{workers}", store=store, workers=workers)
+def sweep_run(case, spec, workers: int, work: Path, tag: str = "") -> dict:
+    store = work / f"store-{workers}{tag}"
+    engine = Engine(work / f"runs-{workers}{tag}", store=store, workers=workers)
     todo = variants(case, spec)
     start = time.perf_counter()
     engine.prepare(todo)
@@ -77,7 +84,11 @@ def main(argv=None) -> int:
     parser.add_argument("--variants", type=int, default=8)
     parser.add_argument("--t-end", type=float, default=30.0)
     parser.add_argument("--no-loop", action="store_true", help="leave out the loop of hexbem run")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="run the 1- and 2-worker sweeps this many times each, interleaved (ABBA order)")
     args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error(f"--repeat must be >= 1, got {args.repeat}")
     case = load_case(args.case)
     # The first --variants seeds whose lattice can be built (a seed that inverts a triangle would be a failed
     # variant in the sweep and an error in the loop, and time nothing).
@@ -86,7 +97,14 @@ def main(argv=None) -> int:
     spec = parse_sweep({"sweep": {"t_end": args.t_end}, "vary": {"lattice.seed": seeds[:args.variants]}}, "bench")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        rows = [sweep_run(case, spec, 1, work), sweep_run(case, spec, 2, work)]
+        rows, pairs = [], []
+        for rep in range(args.repeat):
+            order = (1, 2) if rep % 2 == 0 else (2, 1)
+            got = {w: sweep_run(case, spec, w, work, tag=f"-{rep}") for w in order}
+            for w in order:
+                got[w]["config"] += f" (repetition {rep + 1})" if args.repeat > 1 else ""
+                rows.append(got[w])
+            pairs.append((got[1]["wall"] - got[1]["fit"]) / (got[2]["wall"] - got[2]["fit"]))
         if not args.no_loop:
             rows.append(loop_run(case, spec, work))
         shutil.rmtree(work, ignore_errors=True)
@@ -95,7 +113,7 @@ def main(argv=None) -> int:
     print(f"# machine: {platform.node()}, {os.cpu_count()} cores, {platform.processor() or platform.machine()}, "
           f"Python {platform.python_version()}; load before {os.getloadavg()[0]:.2f}")
     print(f"# command: python validation/bench_sweep.py --variants {args.variants} --t-end {args.t_end:g}"
-          + (" --no-loop" if args.no_loop else ""))
+          + (" --no-loop" if args.no_loop else "") + (f" --repeat {args.repeat}" if args.repeat > 1 else ""))
     print("| configuration | wall (s) | far-field fit (s) | variants / min | run per variant (s) | overhead / run | "
           "of which idle tail | scheduler and IO / run | far fields computed | ok |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
@@ -104,8 +122,13 @@ def main(argv=None) -> int:
               f"{100 * r['overhead']:.1f} % | {100 * r['tail']:.1f} % | {100 * (r['overhead'] - r['tail']):.1f} % | "
               f"{r['far_fields']} | {r['ok']} |")
     one, two = rows[0], rows[1]
-    print(f"\nspeed-up of 2 workers over 1 (variants per minute, fit included): {two['per_minute'] / one['per_minute']:.2f}"
-          f"; without the one-off fit: {(one['wall'] - one['fit']) / (two['wall'] - two['fit']):.2f}")
+    if args.repeat == 1:
+        print(f"\nspeed-up of 2 workers over 1 (variants per minute, fit included): "
+              f"{two['per_minute'] / one['per_minute']:.2f}; without the one-off fit: {pairs[0]:.2f}")
+    else:
+        print(f"\nspeed-up of 2 workers over 1 without the one-off fit, per repetition (adjacent pairs): "
+              f"{', '.join(f'{x:.2f}' for x in pairs)}; median {statistics.median(pairs):.2f}, "
+              f"range {min(pairs):.2f}–{max(pairs):.2f}")
     return 0
 
 
