@@ -135,17 +135,25 @@ def finished(path: Path, name: str, stopped: bool = False) -> bool:
 def _local_cluster(LocalCluster, n_workers: int):
     """A local cluster of ``n_workers`` processes with one thread each, whose workers ignore SIGINT: a Ctrl-C in
     the terminal reaches the whole process group, and only this process should act on it (it stops the
-    sweep and closes the cluster, which ends the workers); otherwise each worker prints a traceback."""
+    sweep and closes the cluster, which ends the workers); otherwise each worker prints a traceback.
+
+    Dask's own log messages below CRITICAL are silenced. A variant's failure reaches the engine as the task's
+    exception (recorded with its reason), so the logs add nothing a user needs. And when a Ctrl-C closes the
+    scheduler, a worker whose heartbeat was on its way logs an ERROR with a traceback ("Failed to communicate
+    with scheduler during heartbeat"; one interrupted sweep in several under load, in CI)."""
+    import logging
     import signal
     import threading
 
-    if threading.current_thread() is not threading.main_thread():
+    def start():
         return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                            silence_logs=40)
+                            silence_logs=logging.CRITICAL)
+
+    if threading.current_thread() is not threading.main_thread():
+        return start()
     previous = signal.signal(signal.SIGINT, signal.SIG_IGN)     # inherited by the spawned workers
     try:
-        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                            silence_logs=40)
+        return start()
     finally:
         signal.signal(signal.SIGINT, previous)
 
