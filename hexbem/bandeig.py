@@ -43,6 +43,8 @@ True
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 import scipy.linalg as sla
 from numba import njit
@@ -141,7 +143,7 @@ def tridiagonalize(a: np.ndarray, b: int, m: int):
     """Reduce the banded symmetric matrix in ``a`` (:func:`band_storage`, half-bandwidth ``b``) to tridiagonal.
 
     Returns ``(d, e, H)``: the diagonal (n,) and off-diagonal (n − 1,) of S = R T Rᵀ and H = R E_m (n, m),
-    the first m columns of Rᵀ's transpose, i.e. E_mᵀ Rᵀ = Hᵀ. ``a`` is not modified.
+    the first m columns of R (so Hᵀ = E_mᵀ Rᵀ). ``a`` is not modified.
     """
     a = np.array(a, dtype=np.float64, order="C")
     n = a.shape[0]
@@ -175,7 +177,5 @@ def first_rows_eigh(a: np.ndarray, m: int, b: int | None = None, lock=None):
     """
     b = a.shape[1] - 2 if b is None else int(b)
     d, e, H = tridiagonalize(a, b, m)
-    if lock is None:
-        return tridiagonal_first_rows(d, e, H)
-    with lock:
+    with lock or contextlib.nullcontext():
         return tridiagonal_first_rows(d, e, H)

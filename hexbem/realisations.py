@@ -40,11 +40,11 @@ def _spread(values) -> str:
 
 def _interpenetrated(summary, spec) -> list[str]:
     """The complete variants of ``summary`` with inverted triangles, as "seed 18 at 2 MN (t = 9.7)"."""
-    if "inverted_triangles" not in summary:
-        return []
+    from .sweepsummary import inverted_left_out
+
     over = spec.statistics_over
     out = []
-    for i in np.flatnonzero((summary.status.values == "ok") & (summary.inverted_triangles.values > 0)):
+    for i in np.flatnonzero(inverted_left_out(summary)):
         label = f"{over.split('.')[-1]} {summary[over].values[i]}" if over in summary.coords else \
             str(summary.variant_name.values[i])
         if "load.amplitude" in summary.coords:

@@ -23,20 +23,33 @@ from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
 from .plots import save_figure
-from .sweepsummary import in_statistics
+from .sweepsummary import in_statistics, inverted_left_out
 
 __all__ = ["sweep_figures"]
 
 
+def _group_keys(summary) -> list:
+    """The summary's group coordinates ("group:<key>"), one per varied key other than ``statistics_over``."""
+    return [c for c in summary.coords if str(c).startswith("group:")]
+
+
 def _group_label(summary, g: int) -> str:
-    keys = [c for c in summary.coords if str(c).startswith("group:")]
+    keys = _group_keys(summary)
     return ", ".join(f"{k[6:]} = {summary[k].values[g]:g}" if isinstance(summary[k].values[g], (int, float, np.number))
                      else f"{k[6:]} = {summary[k].values[g]}" for k in keys) or "all variants"
 
 
+def _members(summary, g: int, ok: np.ndarray) -> np.ndarray:
+    """(variant,) bool: the variants of ``ok`` in group ``g`` (equal in every key of the group's coordinates)."""
+    keys = _group_keys(summary)
+    if not keys:
+        return ok
+    return ok & np.all([summary[key[6:]].values == summary[key].values[g] for key in keys], axis=0)
+
+
 def _left_out(summary) -> str:
     """A title's note on the complete variants left out of the statistics (an inverted triangle), or ""."""
-    n = int(((summary.status.values == "ok") & ~in_statistics(summary)).sum())
+    n = int(inverted_left_out(summary).sum())
     return f"\n({n} complete variant{'s' if n != 1 else ''} with an inverted triangle left out)" if n else ""
 
 
@@ -70,12 +83,10 @@ def events_figure(summary) -> Figure:
     rows = math.ceil(len(kinds) / cols)
     fig = Figure(figsize=(3.4 * cols, 2.8 * rows), layout="constrained")
     axes = np.atleast_1d(fig.subplots(rows, cols)).ravel()
-    keys = [c for c in summary.coords if str(c).startswith("group:")]
     for ax, k in zip(axes, kinds):
         counts = summary.event_count[:, k].values
         for g in range(summary.sizes["group"]):
-            member = ok & np.all([summary[key[6:]].values == summary[key].values[g] for key in keys], axis=0) \
-                if keys else ok
+            member = _members(summary, g, ok)
             if member.any():
                 ax.hist(counts[member], bins=np.arange(counts.max() + 2) - 0.5, alpha=0.6,
                         label=_group_label(summary, g))
@@ -96,10 +107,8 @@ def final_displacement_figure(summary) -> Figure:
     receiver = str(summary.receiver.values[0])
     u = summary.final_displacement.sel(receiver=receiver, component="z").values
     ok = in_statistics(summary)
-    keys = [c for c in summary.coords if str(c).startswith("group:")]
     for g in range(summary.sizes["group"]):
-        member = ok & (np.all([summary[key[6:]].values == summary[key].values[g] for key in keys], axis=0)
-                       if keys else True)
+        member = _members(summary, g, ok)
         if member.any():
             ax.hist(u[member], bins=12, alpha=0.6, label=_group_label(summary, g))
     ax.set_xlabel(f"final u_z {receiver} / ℓ (+: into the medium)")

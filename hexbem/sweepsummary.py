@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import xarray as xr
 
-__all__ = ["build_summary", "in_statistics", "TRANSITIONS", "STATISTICS"]
+__all__ = ["build_summary", "in_statistics", "inverted_left_out", "TRANSITIONS", "STATISTICS"]
 
 STATE_NAMES = ("stick", "slip", "lock")
 TRANSITIONS = tuple((a, b) for a in range(3) for b in range(3) if a != b)
@@ -166,6 +166,11 @@ def in_statistics(summary: xr.Dataset) -> np.ndarray:
     if "inverted_triangles" in summary:
         ok &= summary.inverted_triangles.values == 0
     return ok
+
+
+def inverted_left_out(summary: xr.Dataset) -> np.ndarray:
+    """(variant,) bool: the complete variants that :func:`in_statistics` leaves out (they inverted a triangle)."""
+    return (summary.status.values == "ok") & ~in_statistics(summary)
 
 
 def _with_statistics(out: xr.Dataset, spec) -> xr.Dataset:

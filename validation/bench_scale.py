@@ -84,7 +84,7 @@ def main(argv=None) -> int:
     print()
     cols = ("N", "particles", "fit (s)", "fit Lanczos / eigen / estimate (s)", "fit peak (MB)", "blocks", "modes",
             "run (s)", "run peak (MB)", "steps", "Jacobians", "events", "fixed at Γ (s)", "fixed steps",
-            "fixed Jacobians", "overhead")
+            "fixed Jacobians", "overhead", "energy residual (bem run)")
     print("| " + " | ".join(cols) + " |")
     print("| --- " * len(cols) + "|")
     rows = []
@@ -108,7 +108,7 @@ def main(argv=None) -> int:
                 print(f"| {N} | {r['particles']} | {f['wall']:.1f}{'' if f['origin'] == 'computed' else ' (reused)'} "
                       f"| {split} | {f['peak_mb']:.0f} | {f['blocks']} | {f['modes']} | {r['wall']:.1f} | "
                       f"{r['peak_mb']:.0f} | {r['steps']} | {r['jacobians']} | {r['events']} | {x['wall']:.1f} | "
-                      f"{x['steps']} | {x['jacobians']} | {r['wall'] / x['wall']:.2f} |", flush=True)
+                      f"{x['steps']} | {x['jacobians']} | {r['wall'] / x['wall']:.2f} | {r['balance']:.1e} |", flush=True)
         finally:
             if saved is None:
                 os.environ.pop("HEXBEM_CACHE_DIR", None)
