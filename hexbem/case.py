@@ -25,7 +25,8 @@ optional and has the default shown in :func:`reference`):
 - ``[time]`` end and output_interval (dimensionless, units of 1/ω0).
 - ``[boundary]`` kind ("bem" | "fixed"), fixed_N, far_field ("half-plane" | "finite"), far_field_N,
   ilt ("talbot" | "dehoog"), kernel ("direct" | "recursive"), kernel_tolerance, kernel_dt, stabilization.
-- ``[solver]`` rtol, atol, max_events, energy_tolerance (the energy-balance residual that warns).
+- ``[solver]`` rtol, atol, max_events, energy_tolerance (the energy-balance residual that warns),
+  linear_solver.
 - ``[output]`` receivers = [[m, n], …], variables.
 
 Every error names the file, the key and what is allowed; an unknown key gets the nearest valid
@@ -168,6 +169,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "<= 1e-6 of the input work)", "1", 0, 1e-2, exclusive_minimum=True),
         "atol": Key(NUMBER, 1e-12, "IDA absolute tolerance", "dimensionless", 0, 1e-3, exclusive_minimum=True),
         "max_events": Key(int, 100000, "refuse to continue past this many state events", "", 1),
+        "linear_solver": Key(str, "reduced", "how IDA's Newton iterations are solved: GMRES preconditioned by the "
+                             "LU of the Jacobian reduced to the displacements (hexbem.linsolve), or SUNDIALS' "
+                             "SuperLU_MT on the full Jacobian; both to the same tolerances", "",
+                             choices=("reduced", "superlu")),
         "energy_tolerance": Key(NUMBER, 1e-4, "warn when the energy-balance residual exceeds this fraction of the "
                                 "input work", "1", 0, 1.0, exclusive_minimum=True),
     },
@@ -275,6 +280,7 @@ class SolverSpec:
     atol: float
     max_events: int
     energy_tolerance: float = 1e-4
+    linear_solver: str = "reduced"
 
 
 @dataclass(frozen=True)
@@ -552,7 +558,7 @@ def parse_case(data: dict, directory: Path, origin: str | None = None) -> Case:
                         f"N = {lat.N}")
     sv = v["solver"]
     solver = SolverSpec(rtol=float(sv["rtol"]), atol=float(sv["atol"]), max_events=sv["max_events"],
-                        energy_tolerance=float(sv["energy_tolerance"]))
+                        energy_tolerance=float(sv["energy_tolerance"]), linear_solver=sv["linear_solver"])
     out = v["output"]
     if out["receivers"] is None:
         out["receivers"] = default_receivers(lat.N, load.particle)

@@ -386,8 +386,11 @@ class LatticeDAE:
         dof[self.free] = np.arange(self.n_free)
         return dof
 
-    def _entries(self, t, y, yp, cj, modes):
-        """COO (rows, cols, values) of ∂F/∂y + c_j ∂F/∂ẏ. Zeros are kept so the pattern is state-independent."""
+    def _entries(self, t, y, yp, modes):
+        """COO (rows, cols, ∂F/∂y, ∂F/∂ẏ) of the Jacobian ∂F/∂y + c_j ∂F/∂ẏ, both parts on one pattern.
+
+        Zeros are kept so that the pattern is state-independent.
+        """
         Fn, B = self.n_free, self.n_nonlinear
         oU, oV, oE, oL = 0, 2 * Fn, 4 * Fn, 4 * Fn + B
         dof = self._dof_of_particle()
@@ -421,7 +424,14 @@ class LatticeDAE:
              + Fed[:, None, None] * n[:, :, None] * pdv[:, None, :]
              + (F * inv_d)[:, None, None] * proj)
         H = Fed[:, None, None] * n[:, :, None] * n[:, None, :]
-        rows, cols, vals = [], [], []
+        rows, cols, vals, vals_p = [], [], [], []
+
+        def add(r, c, v, vp=0.0):
+            rows.append(r)
+            cols.append(c)
+            vals.append(np.broadcast_to(v, r.shape))
+            vals_p.append(np.broadcast_to(vp, r.shape))
+
         ends = self.bonds
         # Momentum rows of particle a from element ends b: f_a = s_a F n with s = (−1, +1), ∂/∂x_b = s_b ∂/∂x_j.
         for a, sa in ((0, -1.0), (1, 1.0)):
@@ -431,37 +441,30 @@ class LatticeDAE:
                 ok = (ra >= 0) & (cb >= 0)
                 for p in (0, 1):
                     for q in (0, 1):
-                        rows.append(oV + 2 * ra[ok] + p)
-                        cols.append(oU + 2 * cb[ok] + q)
-                        vals.append(sa * sb * G[ok, p, q])
-                        rows.append(oV + 2 * ra[ok] + p)
-                        cols.append(oV + 2 * cb[ok] + q)
-                        vals.append(sa * sb * H[ok, p, q])
+                        add(oV + 2 * ra[ok] + p, oU + 2 * cb[ok] + q, sa * sb * G[ok, p, q])
+                        add(oV + 2 * ra[ok] + p, oV + 2 * cb[ok] + q, sa * sb * H[ok, p, q])
             if B:
                 okn = ra[nl] >= 0
                 k = np.arange(B)[okn]
                 for p in (0, 1):
-                    rows += [oV + 2 * ra[nl][okn] + p] * 2
-                    cols += [oE + k, oL + k]
-                    vals.append(sa * (F_epsB[nl] + cj * F_epsBd[nl])[okn] * n[nl][okn, p])
-                    vals.append(sa * F_lam[nl][okn] * n[nl][okn, p])
+                    r = oV + 2 * ra[nl][okn] + p
+                    add(r, oE + k, sa * F_epsB[nl][okn] * n[nl][okn, p], sa * F_epsBd[nl][okn] * n[nl][okn, p])
+                    add(r, oL + k, sa * F_lam[nl][okn] * n[nl][okn, p])
         # Kinematic rows u̇ − v and the mass: c_j on u, −1 on v, c_j M on v̇.
         idx = np.arange(2 * Fn)
-        rows += [oU + idx, oU + idx, oV + idx]
-        cols += [oU + idx, oV + idx, oV + idx]
+        add(oU + idx, oU + idx, 0.0, 1.0)
+        add(oU + idx, oV + idx, -1.0)
         # The far field's implicit current-step term M_F Q g(t) is O(h) and left out: IDA's Newton
         # iteration then converges linearly with a small factor instead of quadratically.
-        mfree = np.repeat(self.momentum_mass[self.free], 2)
-        vals += [np.full(2 * Fn, cj), np.full(2 * Fn, -1.0), cj * mfree]
+        add(oV + idx, oV + idx, 0.0, np.repeat(self.momentum_mass[self.free], 2))
         if self.boundary is not None:
             # The stabilisation's M_F (2α v_Γ + α² u_Γ) on the Γ momentum rows (kept at α = 0 for the pattern).
             b = self.boundary
             alpha = b.history.stabilization
             gdof = (2 * dof[b.gamma][:, None] + np.arange(2)).ravel()
             mf = np.repeat(b.far_mass, 2)
-            rows += [oV + gdof, oV + gdof]
-            cols += [oU + gdof, oV + gdof]
-            vals += [alpha**2 * mf, 2 * alpha * mf]
+            add(oV + gdof, oU + gdof, alpha**2 * mf)
+            add(oV + gdof, oV + gdof, 2 * alpha * mf)
         if B:
             rp = rh.residual_partials(modes.state, self.params)
             k = np.arange(B)
@@ -475,37 +478,33 @@ class LatticeDAE:
             vp = self.full(vp_f)
             pdvp = np.einsum("eab,eb->ea", proj[nl], vp[j] - vp[i]) * inv_d[nl][:, None]
             dl_du = mu[:, None] * (a_s * a_s * nn + 2 * a_s * pd + pdvp)
-            dl_dv = mu[:, None] * ((cj + 2 * a_s) * nn + 2 * pd)
+            dl_dv = mu[:, None] * (2 * a_s * nn + 2 * pd)
+            dl_dvp = mu[:, None] * nn
             for b, sb in ((0, -1.0), (1, 1.0)):
                 cb = dof[ends[nl, b]]
                 ok = cb >= 0
                 for q in (0, 1):
                     # ε_B rows.
-                    rows.append(oE + k[ok])
-                    cols.append(oU + 2 * cb[ok] + q)
-                    vals.append(sb * (rp.dr_de * nn[:, q] + rp.dr_dedot * pd[:, q])[ok])
-                    rows.append(oE + k[ok])
-                    cols.append(oV + 2 * cb[ok] + q)
-                    vals.append(sb * (rp.dr_dedot * nn[:, q])[ok])
+                    add(oE + k[ok], oU + 2 * cb[ok] + q, sb * (rp.dr_de * nn[:, q] + rp.dr_dedot * pd[:, q])[ok])
+                    add(oE + k[ok], oV + 2 * cb[ok] + q, sb * (rp.dr_dedot * nn[:, q])[ok])
                     # λ rows.
-                    rows += [oL + k[ok], oL + k[ok]]
-                    cols += [oU + 2 * cb[ok] + q, oV + 2 * cb[ok] + q]
-                    vals += [sb * dl_du[ok, q], sb * dl_dv[ok, q]]
-            rows += [oE + k, oL + k]
-            cols += [oE + k, oL + k]
-            vals += [rp.dr_depsB + cj * rp.dr_depsBdot, np.where(held, 0.0, 1.0)]
-        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+                    add(oL + k[ok], oU + 2 * cb[ok] + q, sb * dl_du[ok, q])
+                    add(oL + k[ok], oV + 2 * cb[ok] + q, sb * dl_dv[ok, q], sb * dl_dvp[ok, q])
+            add(oE + k, oE + k, rp.dr_depsB, rp.dr_depsBdot)
+            add(oL + k, oL + k, np.where(held, 0.0, 1.0))
+        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.concatenate(vals_p)
 
     def jacobian(self, t, y, yp, cj, modes) -> sp.csc_matrix:
-        """The Jacobian as a CSC matrix (duplicates summed)."""
-        r, c, v = self._entries(t, y, yp, cj, modes)
-        return sp.csc_matrix((v, (r, c)), shape=(self.size, self.size))
+        """The Jacobian ∂F/∂y + c_j ∂F/∂ẏ as a CSC matrix on :meth:`sparsity`'s pattern."""
+        pat = self.sparsity()
+        dy, dyp = self.jacobian_parts(t, y, yp, modes)
+        return sp.csc_matrix((dy + cj * dyp, pat.indices, pat.indptr), shape=pat.shape)
 
     def sparsity(self) -> sp.csc_matrix:
         """The state-independent sparsity pattern (ones), and a cached map from COO entries to CSC slots."""
         if "pattern" not in self._cache:
             y = np.zeros(self.size)
-            r, c, _ = self._entries(0.0, y, y, 1.0, rh.Modes.initial(self.params))
+            r, c, _, _ = self._entries(0.0, y, y, rh.Modes.initial(self.params))
             # Entries 1..nnz → CSC: the summed data tell which CSC slot every COO entry lands in.
             pat = sp.coo_matrix((np.ones(len(r)), (r, c)), shape=(self.size, self.size)).tocsc()
             pat.sum_duplicates()
@@ -516,11 +515,17 @@ class LatticeDAE:
             self._cache.update(pattern=pat, slot=slot, n_entries=len(r))
         return self._cache["pattern"]
 
+    def jacobian_parts(self, t, y, yp, modes):
+        """(∂F/∂y, ∂F/∂ẏ) at (t, y, ẏ) as the CSC data of :meth:`sparsity` (the Jacobian is their sum with c_j)."""
+        nnz = self.sparsity().nnz
+        slot = self._cache["slot"]
+        _, _, v, vp = self._entries(t, y, yp, modes)
+        return np.bincount(slot, v, minlength=nnz), np.bincount(slot, vp, minlength=nnz)
+
     def jacobian_values(self, t, y, yp, cj, modes, out):
         """Fill ``out`` (the CSC data of :meth:`sparsity`) with the Jacobian at (t, y, ẏ)."""
-        self.sparsity()
-        _, _, v = self._entries(t, y, yp, cj, modes)
-        out[:] = np.bincount(self._cache["slot"], v, minlength=len(out))
+        dy, dyp = self.jacobian_parts(t, y, yp, modes)
+        out[:] = dy + cj * dyp
 
     # ----------------------------------------------------------------- energy
     def _element_rates(self, y, yp):

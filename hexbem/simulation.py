@@ -153,7 +153,8 @@ def simulate(case, t_end: float | None = None, progress=None, kernel_progress=No
     dt = case.time.output_interval
     t_out = np.arange(1, int(np.floor(t_end / dt + 1e-9)) + 1) * dt
     hist = integrate(dae, t_out, rtol=case.solver.rtol, atol=case.solver.atol,
-                     max_events=case.solver.max_events, stops=stop_times(case.loads()), progress=progress)
+                     max_events=case.solver.max_events, stops=stop_times(case.loads()), progress=progress,
+                     linear_solver=case.solver.linear_solver)
     return to_dataset(case, dae, lat, particles, elements, hist), hist
 
 

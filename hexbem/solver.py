@@ -23,6 +23,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from . import rheology as rh
+from .linsolve import Reduction
 from .model import LockError
 
 #: IDA's first step after a state switch, as a fraction of the last full step before it. IDA's own
@@ -30,6 +31,15 @@ from .model import LockError
 #: back; a quarter of the last step (error-tested like any other) halved the Jacobians and cut the
 #: steps by a fifth on nonlinear-N8-2MN to t = 20 (70 events), with the same events.
 FIRST_STEP_FRACTION = 0.25
+
+#: IDA's linear solvers (:func:`integrate`): "reduced" is GMRES preconditioned by the exact LU of the Jacobian
+#: reduced to the displacements (:mod:`hexbem.linsolve`); "superlu" is SUNDIALS' SuperLU_MT on the full Jacobian.
+LINEAR_SOLVERS = ("reduced", "superlu")
+
+#: With the "reduced" solver, IDA's request for a new Jacobian re-assembles it (GMRES's products use the
+#: current one) but keeps the last LU while IDA's c_j is within this fraction of the c_j it was made for:
+#: GMRES absorbs the difference in one or two more iterations, far cheaper than an LU. (Measured below.)
+REFACTOR_CJ = 0.6
 
 #: Order of the quadrature variables appended to the state.
 QUADRATURES = ("work_input", "dissipated_viscous", "dissipated_bingham", "dissipated_friction", "radiated")
@@ -67,7 +77,7 @@ def _events_storm(times: list, window: float, limit: int) -> bool:
 
 
 def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(), progress=None,
-              storm_window=1e-6, storm_limit=200, max_rounds=None) -> History:
+              storm_window=1e-6, storm_limit=200, max_rounds=None, linear_solver="reduced") -> History:
     """Integrate ``dae`` from rest at t = 0 and sample it at the times ``t_out`` (increasing, > 0).
 
     Parameters
@@ -79,18 +89,23 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
     storm_window, storm_limit : an event storm (more than ``storm_limit`` events within
         ``storm_window`` of simulated time) stops the run with a :class:`SimulationError` message.
     max_rounds : at most this many rounds of transitions at one instant (default 3 B + 10).
+    linear_solver : one of :data:`LINEAR_SOLVERS`, how IDA's Newton iterations are solved; both solve
+        the same equations to IDA's tolerances.
 
     Returns a :class:`History`; on failure or Ctrl-C it holds what was computed, with
     ``complete = False`` and the reason in ``message``.
     """
-    from sksundae.ida import IDA
+    from sksundae.ida import IDA, IDAJacTimes, IDAPrecond
 
+    if linear_solver not in LINEAR_SOLVERS:
+        raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
     B = dae.n_nonlinear
     n_dae = dae.size
     n_q = len(QUADRATURES)
     modes = rh.Modes.initial(dae.params)
     hist = History()
-    counters = {"residuals": 0, "jacobians": 0, "events": 0, "steps": 0, "restarts": 0}
+    counters = {"residuals": 0, "jacobians": 0, "factorizations": 0, "linear_iterations": 0, "events": 0,
+                "steps": 0, "restarts": 0}
     max_rounds = 3 * B + 10 if max_rounds is None else max_rounds
 
     def resfn(t, y, yp, res):
@@ -106,11 +121,40 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
 
     def jacfn(t, y, yp, res, cj, JJ):
         counters["jacobians"] += 1
+        counters["factorizations"] += 1
         out = np.empty(nnz_dae)
         dae.jacobian_values(t, y[:n_dae], yp[:n_dae], cj, modes, out)
         JJ[:nnz_dae] = out
         # The quadratures do not feed back; their rows' dependence on y is left out of the Newton matrix.
         JJ[nnz_dae:] = cj
+
+    # The "reduced" linear solver: IDA's GMRES with the products of the current Jacobian (without the
+    # far field's O(h) current-step term, as jacfn) and, as preconditioner, the LU of the Jacobian reduced
+    # to the displacements (exact when fresh, so GMRES converges in one iteration).
+    reduction = Reduction.from_pattern(dae.sparsity(), dae.n_free, dae.n_nonlinear) \
+        if linear_solver == "reduced" else None
+    lin = {"factor": None}
+    dae_pattern = dae.sparsity()
+
+    def psetup(t, y, yp, res, cj):
+        counters["jacobians"] += 1
+        jy, jyp = dae.jacobian_parts(t, y[:n_dae], yp[:n_dae], modes)
+        lin["jy"] = sp.csc_matrix((jy, dae_pattern.indices, dae_pattern.indptr), shape=dae_pattern.shape)
+        lin["jyp"] = sp.csc_matrix((jyp, dae_pattern.indices, dae_pattern.indptr), shape=dae_pattern.shape)
+        factor = lin["factor"]
+        if factor is None or abs(cj / factor.cj - 1.0) > REFACTOR_CJ:
+            counters["factorizations"] += 1
+            lin["factor"] = reduction.factor(jy + cj * jyp, cj)
+
+    def psolve(t, y, yp, res, r, z, cj, delta):
+        counters["linear_iterations"] += 1
+        z[:n_dae] = lin["factor"].solve(r[:n_dae])
+        z[n_dae:] = r[n_dae:] / cj
+
+    def jtimes(t, y, yp, res, v, Jv, cj):
+        vd = v[:n_dae]
+        Jv[:n_dae] = lin["jy"] @ vd + cj * (lin["jyp"] @ vd)
+        Jv[n_dae:] = cj * v[n_dae:]
 
     def eventsfn(t, y, yp, events):
         events[:] = dae.events(t, y[:n_dae], yp[:n_dae], modes) if B else 1.0
@@ -126,9 +170,14 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
         with warnings.catch_warnings():
             # scikit-sundae warns that its own sparse finite-difference Jacobian is unused: we give jacfn.
             warnings.filterwarnings("ignore", message="Custom sparse Jacobian approximation")
-            return IDA(resfn, jacfn=jacfn, eventsfn=eventsfn, num_events=n_events, rtol=rtol, atol=atol,
-                       linsolver="sparse", sparsity=pattern, max_num_steps=100000, max_step=0.0,
-                       first_step=first_step)
+            common = dict(eventsfn=eventsfn, num_events=n_events, rtol=rtol, atol=atol, max_num_steps=100000,
+                          max_step=0.0, first_step=first_step)
+            if linear_solver == "superlu":
+                return IDA(resfn, jacfn=jacfn, linsolver="sparse", sparsity=pattern, **common)
+            # The element states changed: the last LU is of another Jacobian.
+            lin["factor"] = None
+            return IDA(resfn, linsolver="gmres", precond=IDAPrecond(psetup, psolve),
+                       jactimes=IDAJacTimes(None, jtimes), **common)
 
     def consistent(t, y):
         y = y.copy()
@@ -245,7 +294,8 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
     except KeyboardInterrupt:
         hist.message = f"interrupted by the user at t = {t:.6g}"
     hist.stats = {"steps": counters["steps"], "residual_evaluations": counters["residuals"],
-                  "jacobian_evaluations": counters["jacobians"], "events": counters["events"],
+                  "jacobian_evaluations": counters["jacobians"], "factorizations": counters["factorizations"],
+                  "linear_iterations": counters["linear_iterations"], "events": counters["events"],
                   "restarts": counters["restarts"],
                   "wall_time_s": _time.perf_counter() - wall}
     return hist
