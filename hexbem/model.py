@@ -535,9 +535,9 @@ class LatticeDAE:
         n, d, e, edot, _ = self.kinematics(u, v)
         return u, v, d, e, edot, epsB, epsBdot
 
-    def energy(self, y, yp, modes):
-        """(kinetic, stored) energy at one instant: ½ Σ M v², ½ Σ K_e (e − ε_B)² plus spring locks."""
-        u, v, d, e, edot, epsB, epsBdot = self._element_rates(y, yp)
+    def energy(self, y, modes):
+        """(kinetic, stored) energy of the state y: ½ Σ M v², ½ Σ K_e (e − ε_B)² plus spring locks."""
+        u, v, d, e, edot, epsB, epsBdot = self._element_rates(y, y)
         kinetic = 0.5 * float(np.sum(self.mass[:, None] * v * v))
         lin = ~self.nonlinear
         stored = 0.5 * float(np.sum(self.K_e[lin] * e[lin] ** 2))

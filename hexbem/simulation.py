@@ -181,7 +181,6 @@ def to_dataset(case, dae, lat, particles, elements, hist):
     n_dae = dae.size
     time = np.concatenate([[0.0], hist.time])
     Y = np.vstack([np.zeros(n_dae + len(QUADRATURES))] + hist.y)
-    YP = np.vstack([np.zeros(n_dae + len(QUADRATURES))] + hist.yp)
     u = np.zeros((n_t, lat.n_particles, 2))
     v = np.zeros((n_t, lat.n_particles, 2))
     kinetic, stored = np.zeros(n_t), np.zeros(n_t)
@@ -191,8 +190,7 @@ def to_dataset(case, dae, lat, particles, elements, hist):
     for k in range(n_t):
         uf, vf, _ = dae.split(Y[k, :n_dae])
         u[k, dae.free], v[k, dae.free] = uf, vf
-        kinetic[k], stored[k] = dae.energy(Y[k, :n_dae], YP[k, :n_dae],
-                                           rh.Modes(states[k], np.zeros(B, np.int8), d_locks[k]))
+        kinetic[k], stored[k] = dae.energy(Y[k, :n_dae], rh.Modes(states[k], np.zeros(B, np.int8), d_locks[k]))
     state_all = np.zeros((n_t, lat.n_bonds), np.int8)
     state_all[:, dae.nonlinear] = np.asarray(states)
     q = Y[:, n_dae:]

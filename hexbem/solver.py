@@ -38,7 +38,10 @@ LINEAR_SOLVERS = ("reduced", "superlu")
 
 #: With the "reduced" solver, IDA's request for a new Jacobian re-assembles it (GMRES's products use the
 #: current one) but keeps the last LU while IDA's c_j is within this fraction of the c_j it was made for:
-#: GMRES absorbs the difference in one or two more iterations, far cheaper than an LU. (Measured below.)
+#: GMRES absorbs the difference in one or two more iterations, cheaper than an LU. Measured on
+#: nonlinear-N24-2MN to t = 50: 0 (an LU per Jacobian) 1324 LUs, 8294 GMRES iterations; 0.6: 744 LUs, 8739
+#: iterations, the same 52 events, ~5 % less time; 1.5: GMRES stops converging within its 5 iterations and
+#: IDA takes 5× the steps.
 REFACTOR_CJ = 0.6
 
 #: Order of the quadrature variables appended to the state.
@@ -55,7 +58,6 @@ class History:
 
     time: list = field(default_factory=list)
     y: list = field(default_factory=list)
-    yp: list = field(default_factory=list)
     state: list = field(default_factory=list)
     d_lock: list = field(default_factory=list)
     event_time: list = field(default_factory=list)
@@ -276,12 +278,10 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
                 accept(t, y, yp_new)
                 solver = new_solver(FIRST_STEP_FRACTION * h_last)
                 solver.init_step(t, y, yp_new)
-                yp_out = yp_new
             if abs(t - target) > 1e-12 * max(1.0, target):
                 continue   # short of the next output time
             hist.time.append(t)
             hist.y.append(y)
-            hist.yp.append(yp_out)
             hist.state.append(modes.state.copy())
             hist.d_lock.append(modes.d_lock.copy())
             k += 1

@@ -164,7 +164,7 @@ def test_impact_is_an_inelastic_collision(geometric):
     kept = np.setdiff1d(locked, released)
     assert kept.size and np.abs(ed1[kept]).max() <= model.IMPACT_SEPARATION_TOLERANCE * scale
     np.testing.assert_array_equal(np.delete(y1, np.s_[F2:2 * F2]), np.delete(y, np.s_[F2:2 * F2]))
-    K0, K1 = dae.energy(y, yp, modes)[0], dae.energy(y1, yp, modes)[0]
+    K0, K1 = dae.energy(y, modes)[0], dae.energy(y1, modes)[0]
     assert lost > 0 and lost == pytest.approx(K0 - K1, rel=1e-12)
     _, dae = _dae(geometric, lock="spring")
     y3, lost3, released3 = dae.impact(y, modes)

@@ -53,13 +53,23 @@ ds, hist = simulate(case, t_end=t_end, progress=progress)
 wall = time.perf_counter() - t0
 print(json.dumps({"wall": wall, "setup": setup, "marks": marks, "complete": hist.complete,
                   "events": hist.stats["events"], "steps": hist.stats["steps"],
-                  "jacobians": hist.stats["jacobian_evaluations"],
+                  "jacobians": hist.stats["jacobian_evaluations"], "factorizations": hist.stats["factorizations"],
+                  "linear_iterations": hist.stats["linear_iterations"],
                   "balance": ds.attrs["energy_balance_residual"], "particles": int(ds.sizes["particle"]),
                   "peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 
 
-def run_one(case_name: str, boundary: str, t_end: float, N: int | None = None) -> dict:
+def _with_linear_solver(text: str, linear_solver: str) -> str:
+    """The case text with ``[solver] linear_solver`` set (hexbem.solver.LINEAR_SOLVERS)."""
+    text = re.sub(r'(?m)^linear_solver = .*$', "", text)
+    if re.search(r"(?m)^\[solver\]$", text):
+        return re.sub(r"(?m)^\[solver\]$", f'[solver]\nlinear_solver = "{linear_solver}"', text)
+    return text + f'\n[solver]\nlinear_solver = "{linear_solver}"\n'
+
+
+def run_one(case_name: str, boundary: str, t_end: float, N: int | None = None,
+            linear_solver: str | None = None) -> dict:
     src = ROOT / "cases" / case_name
     text = (src / "case.toml").read_text()
     if N is not None:
@@ -67,6 +77,8 @@ def run_one(case_name: str, boundary: str, t_end: float, N: int | None = None) -
         text = re.sub(r"(?m)^\[nonlinearity\]$", "[nonlinearity]\nradius = 8", text)
     text = re.sub(r'(?m)^kernel = "(direct|recursive)".*$', "", text)     # the variant sets its own
     text = re.sub(r'(?m)^kind = "bem".*$', boundary, text)
+    if linear_solver is not None:
+        text = _with_linear_solver(text, linear_solver)
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp) / case_name
         d.mkdir()

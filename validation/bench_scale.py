@@ -2,15 +2,16 @@
 
 Usage::
 
-    python validation/bench_scale.py [--N 8 12 24 48] [--t-end 200] [--store DIR]
+    python validation/bench_scale.py [--N 8 12 24 48] [--t-end 200] [--store DIR] [--linear-solver reduced|superlu]
 
 For each N it takes ``cases/nonlinear-N{N}-2MN`` (matched inside N = 8, 2 MN, the recursive far field) and
 measures, each in its own subprocess so that its peak resident memory is its own:
 
 * the modal fit of the half-plane for the window t_end, in a fresh far-field store (``--store``, default a
   temporary directory: nothing cached), its wall time, peak memory, blocks and number of modes;
-* the run with that fit (loaded from the store), to t_end: wall time, peak memory, IDA steps, Jacobians
-  (factorisations) and events;
+* the run with that fit (loaded from the store), to t_end: wall time, peak memory, IDA steps, Jacobians and
+  LU factorisations (with the "reduced" linear solver an LU serves several Jacobians; hexbem.solver) and
+  events;
 * the same near field with Γ held fixed (``kind = "fixed"``, ``fixed_N = N``): the boundary overhead is
   the ratio of the two run times.
 
@@ -74,6 +75,8 @@ def main(argv=None) -> int:
     parser.add_argument("--N", nargs="+", type=int, default=[8, 12, 24, 48], help="near-field dimensions")
     parser.add_argument("--t-end", type=float, default=200.0, help="simulated time and fit window (default 200)")
     parser.add_argument("--store", default=None, help="far-field store for the fits (default: a fresh temporary one)")
+    parser.add_argument("--linear-solver", choices=("reduced", "superlu"), default=None,
+                        help="the runs' [solver] linear_solver (default: the case's, i.e. reduced)")
     args = parser.parse_args(argv)
     for N in args.N:
         if not (ROOT / "cases" / f"nonlinear-N{N}-2MN" / "case.toml").is_file():
@@ -83,8 +86,8 @@ def main(argv=None) -> int:
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     print()
     cols = ("N", "particles", "fit (s)", "fit Lanczos / eigen / estimate (s)", "fit peak (MB)", "blocks", "modes",
-            "run (s)", "run peak (MB)", "steps", "Jacobians", "events", "fixed at Γ (s)", "fixed steps",
-            "fixed Jacobians", "overhead", "energy residual (bem run)")
+            "run (s)", "run peak (MB)", "steps", "Jacobians / LUs", "events", "fixed at Γ (s)", "fixed steps",
+            "fixed Jacobians / LUs", "overhead", "energy residual (bem run)")
     print("| " + " | ".join(cols) + " |")
     print("| --- " * len(cols) + "|")
     rows = []
@@ -98,8 +101,8 @@ def main(argv=None) -> int:
                 env = dict(os.environ)
                 env.pop("OPENBLAS_NUM_THREADS", None)
                 f = fit_one(ROOT / "cases" / name, args.t_end, env)
-                r = run_one(name, 'kind = "bem"\nkernel = "recursive"', args.t_end)
-                x = run_one(name, f'kind = "fixed"\nfixed_N = {N}', args.t_end)
+                r = run_one(name, 'kind = "bem"\nkernel = "recursive"', args.t_end, linear_solver=args.linear_solver)
+                x = run_one(name, f'kind = "fixed"\nfixed_N = {N}', args.t_end, linear_solver=args.linear_solver)
                 row = dict(N=N, particles=r["particles"], fit=f["wall"], fit_peak=f["peak_mb"], run=r["wall"],
                            run_peak=r["peak_mb"], steps=r["steps"], jac=r["jacobians"], events=r["events"],
                            fixed=x["wall"], fixed_steps=x["steps"], fixed_jac=x["jacobians"])
@@ -107,8 +110,9 @@ def main(argv=None) -> int:
                 split = " / ".join(f"{f[k]:.1f}" for k in ("lanczos", "eigen", "estimate"))
                 print(f"| {N} | {r['particles']} | {f['wall']:.1f}{'' if f['origin'] == 'computed' else ' (reused)'} "
                       f"| {split} | {f['peak_mb']:.0f} | {f['blocks']} | {f['modes']} | {r['wall']:.1f} | "
-                      f"{r['peak_mb']:.0f} | {r['steps']} | {r['jacobians']} | {r['events']} | {x['wall']:.1f} | "
-                      f"{x['steps']} | {x['jacobians']} | {r['wall'] / x['wall']:.2f} | {r['balance']:.1e} |", flush=True)
+                      f"{r['peak_mb']:.0f} | {r['steps']} | {r['jacobians']} / {r['factorizations']} | {r['events']} | "
+                      f"{x['wall']:.1f} | {x['steps']} | {x['jacobians']} / {x['factorizations']} | "
+                      f"{r['wall'] / x['wall']:.2f} | {r['balance']:.1e} |", flush=True)
         finally:
             if saved is None:
                 os.environ.pop("HEXBEM_CACHE_DIR", None)
