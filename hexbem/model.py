@@ -182,10 +182,11 @@ class LatticeDAE:
 
     def _kinematics(self, u, v):
         i, j = self.bonds[:, 0], self.bonds[:, 1]
-        X = self.position
-        rest = X[j] - X[i]
-        d0 = np.linalg.norm(rest, axis=1)
-        n0 = rest / d0[:, None]
+        if "rest" not in self._cache:     # the reference geometry, fixed
+            rest = self.position[j] - self.position[i]
+            d0 = np.linalg.norm(rest, axis=1)
+            self._cache["rest"] = (rest, d0, rest / d0[:, None])
+        rest, d0, n0 = self._cache["rest"]
         du = u[j] - u[i]
         dv = v[j] - v[i]
         cur = rest + du
@@ -386,10 +387,11 @@ class LatticeDAE:
         dof[self.free] = np.arange(self.n_free)
         return dof
 
-    def _entries(self, t, y, yp, modes):
+    def _entries(self, t, y, yp, modes, index=False):
         """COO (rows, cols, ∂F/∂y, ∂F/∂ẏ) of the Jacobian ∂F/∂y + c_j ∂F/∂ẏ, both parts on one pattern.
 
-        Zeros are kept so that the pattern is state-independent.
+        Zeros are kept so that the pattern is state-independent, and the blocks run over all elements: an
+        entry on a fixed particle has row −1 (rows and cols only with ``index``, else None: they never change).
         """
         Fn, B = self.n_free, self.n_nonlinear
         oU, oV, oE, oL = 0, 2 * Fn, 4 * Fn, 4 * Fn + B
@@ -426,30 +428,39 @@ class LatticeDAE:
         H = Fed[:, None, None] * n[:, :, None] * n[:, None, :]
         rows, cols, vals, vals_p = [], [], [], []
 
-        def add(r, c, v, vp=0.0):
-            rows.append(r)
-            cols.append(c)
-            vals.append(np.broadcast_to(v, r.shape))
-            vals_p.append(np.broadcast_to(vp, r.shape))
+        def add(r, c, v, vp=0.0, valid=None):
+            # One block of entries over all elements; those on a fixed particle (``valid`` False) get row −1,
+            # and are dropped by the pattern. Only the first call (the pattern's) needs the indices.
+            shape = np.broadcast_shapes(np.shape(r), np.shape(c), np.shape(v), np.shape(vp))
+            if index:
+                r, c = np.broadcast_to(r, shape), np.broadcast_to(c, shape)
+                rows.append((r if valid is None else np.where(valid, r, -1)).ravel())
+                cols.append(c.ravel())
+            vals.append(np.broadcast_to(v, shape).ravel())
+            vals_p.append(np.broadcast_to(vp, shape).ravel())
 
-        ends = self.bonds
-        # Momentum rows of particle a from element ends b: f_a = s_a F n with s = (−1, +1), ∂/∂x_b = s_b ∂/∂x_j.
-        for a, sa in ((0, -1.0), (1, 1.0)):
-            ra = dof[ends[:, a]]
-            for b, sb in ((0, -1.0), (1, 1.0)):
-                cb = dof[ends[:, b]]
-                ok = (ra >= 0) & (cb >= 0)
-                for p in (0, 1):
-                    for q in (0, 1):
-                        add(oV + 2 * ra[ok] + p, oU + 2 * cb[ok] + q, sa * sb * G[ok, p, q])
-                        add(oV + 2 * ra[ok] + p, oV + 2 * cb[ok] + q, sa * sb * H[ok, p, q])
-            if B:
-                okn = ra[nl] >= 0
-                k = np.arange(B)[okn]
-                for p in (0, 1):
-                    r = oV + 2 * ra[nl][okn] + p
-                    add(r, oE + k, sa * F_epsB[nl][okn] * n[nl][okn, p], sa * F_epsBd[nl][okn] * n[nl][okn, p])
-                    add(r, oL + k, sa * F_lam[nl][okn] * n[nl][okn, p])
+        sgn = np.array([-1.0, 1.0])               # the force on end a of an element is s_a F n
+        pq = np.arange(2)
+        ends = dof[self.bonds]                    # (E, 2) dofs of the ends, −1 when fixed
+        free_end = ends >= 0
+        # Momentum rows of end a from the dofs of end b, over (element, a, b, p, q): ∂f_a/∂x_b = s_a s_b
+        # ∂(F n)/∂x_j with G = ∂(F n)/∂u_j and H = ∂(F n)/∂v_j.
+        r5 = oV + 2 * ends[:, :, None, None, None] + pq[:, None]
+        c5 = 2 * ends[:, None, :, None, None] + pq
+        s5 = (sgn[:, None] * sgn)[None, :, :, None, None]
+        ok5 = (free_end[:, :, None] & free_end[:, None, :])[:, :, :, None, None] & np.ones((2, 2), bool)
+        add(r5, oU + c5, s5 * G[:, None, None], valid=ok5)
+        add(r5, oV + c5, s5 * H[:, None, None], valid=ok5)
+        if B:
+            k = np.arange(B)
+            nn = n[nl]
+            ends_nl, free_nl = ends[nl], free_end[nl]
+            # Momentum rows of end a from the element's ε_B and λ, over (element, a, p).
+            r3 = oV + 2 * ends_nl[:, :, None] + pq
+            sn = sgn[None, :, None] * nn[:, None, :]
+            ok3 = free_nl[:, :, None] & np.ones(2, bool)
+            add(r3, oE + k[:, None, None], F_epsB[nl, None, None] * sn, F_epsBd[nl, None, None] * sn, valid=ok3)
+            add(r3, oL + k[:, None, None], F_lam[nl, None, None] * sn, valid=ok3)
         # Kinematic rows u̇ − v and the mass: c_j on u, −1 on v, c_j M on v̇.
         idx = np.arange(2 * Fn)
         add(oU + idx, oU + idx, 0.0, 1.0)
@@ -459,10 +470,10 @@ class LatticeDAE:
         add(oV + idx, oV + idx, 0.0, np.repeat(self.momentum_mass[self.free], 2))
         if self.boundary is not None:
             # The stabilisation's M_F (2α v_Γ + α² u_Γ) on the Γ momentum rows (kept at α = 0 for the pattern).
-            b = self.boundary
-            alpha = b.history.stabilization
-            gdof = (2 * dof[b.gamma][:, None] + np.arange(2)).ravel()
-            mf = np.repeat(b.far_mass, 2)
+            bd = self.boundary
+            alpha = bd.history.stabilization
+            gdof = (2 * dof[bd.gamma][:, None] + np.arange(2)).ravel()
+            mf = np.repeat(bd.far_mass, 2)
             add(oV + gdof, oU + gdof, alpha**2 * mf)
             add(oV + gdof, oV + gdof, 2 * alpha * mf)
         if B:
@@ -474,25 +485,26 @@ class LatticeDAE:
             held = self._rigid_locked(modes)
             mu = np.where(held, self._reduced_mass(), 0.0)
             a_s = LOCK_STABILIZATION
-            i, j = ends[nl, 0], ends[nl, 1]
+            i, j = self.bonds[nl, 0], self.bonds[nl, 1]
             vp = self.full(vp_f)
             pdvp = np.einsum("eab,eb->ea", proj[nl], vp[j] - vp[i]) * inv_d[nl][:, None]
             dl_du = mu[:, None] * (a_s * a_s * nn + 2 * a_s * pd + pdvp)
             dl_dv = mu[:, None] * (2 * a_s * nn + 2 * pd)
             dl_dvp = mu[:, None] * nn
-            for b, sb in ((0, -1.0), (1, 1.0)):
-                cb = dof[ends[nl, b]]
-                ok = cb >= 0
-                for q in (0, 1):
-                    # ε_B rows.
-                    add(oE + k[ok], oU + 2 * cb[ok] + q, sb * (rp.dr_de * nn[:, q] + rp.dr_dedot * pd[:, q])[ok])
-                    add(oE + k[ok], oV + 2 * cb[ok] + q, sb * (rp.dr_dedot * nn[:, q])[ok])
-                    # λ rows.
-                    add(oL + k[ok], oU + 2 * cb[ok] + q, sb * dl_du[ok, q])
-                    add(oL + k[ok], oV + 2 * cb[ok] + q, sb * dl_dv[ok, q], sb * dl_dvp[ok, q])
+            # The ε_B and λ rows from the dofs of end b, over (element, b, q).
+            c3 = 2 * ends_nl[:, :, None] + pq
+            sb = sgn[None, :, None]
+            rE, rL = (oE + k)[:, None, None], (oL + k)[:, None, None]
+            add(rE, oU + c3, sb * (rp.dr_de[:, None] * nn + rp.dr_dedot[:, None] * pd)[:, None, :], valid=ok3)
+            add(rE, oV + c3, sb * (rp.dr_dedot[:, None] * nn)[:, None, :], valid=ok3)
+            add(rL, oU + c3, sb * dl_du[:, None, :], valid=ok3)
+            add(rL, oV + c3, sb * dl_dv[:, None, :], sb * dl_dvp[:, None, :], valid=ok3)
             add(oE + k, oE + k, rp.dr_depsB, rp.dr_depsBdot)
             add(oL + k, oL + k, np.where(held, 0.0, 1.0))
-        return np.concatenate(rows), np.concatenate(cols), np.concatenate(vals), np.concatenate(vals_p)
+        vals, vals_p = np.concatenate(vals), np.concatenate(vals_p)
+        if not index:
+            return None, None, vals, vals_p
+        return np.concatenate(rows), np.concatenate(cols), vals, vals_p
 
     def jacobian(self, t, y, yp, cj, modes) -> sp.csc_matrix:
         """The Jacobian ∂F/∂y + c_j ∂F/∂ẏ as a CSC matrix on :meth:`sparsity`'s pattern."""
@@ -504,14 +516,17 @@ class LatticeDAE:
         """The state-independent sparsity pattern (ones), and a cached map from COO entries to CSC slots."""
         if "pattern" not in self._cache:
             y = np.zeros(self.size)
-            r, c, _, _ = self._entries(0.0, y, y, rh.Modes.initial(self.params))
+            r, c, _, _ = self._entries(0.0, y, y, rh.Modes.initial(self.params), index=True)
+            on = r >= 0
             # Entries 1..nnz → CSC: the summed data tell which CSC slot every COO entry lands in.
-            pat = sp.coo_matrix((np.ones(len(r)), (r, c)), shape=(self.size, self.size)).tocsc()
+            pat = sp.coo_matrix((np.ones(on.sum()), (r[on], c[on])), shape=(self.size, self.size)).tocsc()
             pat.sum_duplicates()
             pat.data[:] = 1.0
             lookup = sp.coo_matrix((np.arange(1, pat.nnz + 1, dtype=float),
                                     (*_csc_coords(pat),)), shape=pat.shape).tocsc()
-            slot = np.asarray(lookup[r, c]).ravel().astype(np.int64) - 1
+            # Entries on fixed particles go to slot nnz, one past the pattern's, which is dropped.
+            slot = np.full(len(r), pat.nnz, dtype=np.int64)
+            slot[on] = np.asarray(lookup[r[on], c[on]]).ravel().astype(np.int64) - 1
             self._cache.update(pattern=pat, slot=slot, n_entries=len(r))
         return self._cache["pattern"]
 
@@ -520,7 +535,7 @@ class LatticeDAE:
         nnz = self.sparsity().nnz
         slot = self._cache["slot"]
         _, _, v, vp = self._entries(t, y, yp, modes)
-        return np.bincount(slot, v, minlength=nnz), np.bincount(slot, vp, minlength=nnz)
+        return np.bincount(slot, v, minlength=nnz + 1)[:nnz], np.bincount(slot, vp, minlength=nnz + 1)[:nnz]
 
     def jacobian_values(self, t, y, yp, cj, modes, out):
         """Fill ``out`` (the CSC data of :meth:`sparsity`) with the Jacobian at (t, y, ẏ)."""

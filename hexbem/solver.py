@@ -36,12 +36,12 @@ FIRST_STEP_FRACTION = 0.25
 #: reduced to the displacements (:mod:`hexbem.linsolve`); "superlu" is SUNDIALS' SuperLU_MT on the full Jacobian.
 LINEAR_SOLVERS = ("reduced", "superlu")
 
-#: With the "reduced" solver, IDA's request for a new Jacobian re-assembles it (GMRES's products use the
-#: current one) but keeps the last LU while IDA's c_j is within this fraction of the c_j it was made for:
-#: GMRES absorbs the difference in one or two more iterations, cheaper than an LU. Measured on
-#: nonlinear-N24-2MN to t = 50: 0 (an LU per Jacobian) 1324 LUs, 8294 GMRES iterations; 0.6: 744 LUs, 8739
-#: iterations, the same 52 events, ~5 % less time; 1.5: GMRES stops converging within its 5 iterations and
-#: IDA takes 5× the steps.
+#: With the "reduced" solver, IDA's request for a new Jacobian is met by the last Jacobian and its LU while
+#: IDA's c_j is within this fraction of the c_j they were made for: GMRES's products take them at the current
+#: c_j (J_y + c_j J_ẏ, still IDA's modified Newton, with a Jacobian as fresh as IDA's own), and the LU
+#: preconditions them. Measured on nonlinear-N24-2MN to t = 50 (re-assembling at every request, only the LU
+#: kept): 0 (an LU per request) 1324 LUs and 8294 GMRES iterations; 0.6: 744 LUs, 8739 iterations, the same
+#: 52 events; 1.5: GMRES stops converging within its 5 iterations and IDA takes 5× the steps.
 REFACTOR_CJ = 0.6
 
 #: Order of the quadrature variables appended to the state.
@@ -130,23 +130,24 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
         # The quadratures do not feed back; their rows' dependence on y is left out of the Newton matrix.
         JJ[nnz_dae:] = cj
 
-    # The "reduced" linear solver: IDA's GMRES with the products of the current Jacobian (without the
-    # far field's O(h) current-step term, as jacfn) and, as preconditioner, the LU of the Jacobian reduced
-    # to the displacements (exact when fresh, so GMRES converges in one iteration).
+    # The "reduced" linear solver: IDA's GMRES with the products of the Jacobian at the current c_j (without
+    # the far field's O(h) current-step term, as jacfn) and, as preconditioner, the LU of the Jacobian reduced
+    # to the displacements (exact at its own c_j, so GMRES then converges in one iteration).
     reduction = Reduction.from_pattern(dae.sparsity(), dae.n_free, dae.n_nonlinear) \
         if linear_solver == "reduced" else None
     lin = {"factor": None}
     dae_pattern = dae.sparsity()
 
     def psetup(t, y, yp, res, cj):
+        factor = lin["factor"]
+        if factor is not None and abs(cj / factor.cj - 1.0) <= REFACTOR_CJ:
+            return
         counters["jacobians"] += 1
+        counters["factorizations"] += 1
         jy, jyp = dae.jacobian_parts(t, y[:n_dae], yp[:n_dae], modes)
         lin["jy"] = sp.csc_matrix((jy, dae_pattern.indices, dae_pattern.indptr), shape=dae_pattern.shape)
         lin["jyp"] = sp.csc_matrix((jyp, dae_pattern.indices, dae_pattern.indptr), shape=dae_pattern.shape)
-        factor = lin["factor"]
-        if factor is None or abs(cj / factor.cj - 1.0) > REFACTOR_CJ:
-            counters["factorizations"] += 1
-            lin["factor"] = reduction.factor(jy + cj * jyp, cj)
+        lin["factor"] = reduction.factor(jy + cj * jyp, cj)
 
     def psolve(t, y, yp, res, r, z, cj, delta):
         counters["linear_iterations"] += 1
