@@ -169,10 +169,11 @@ SCHEMA: dict[str, dict[str, Key]] = {
                     "<= 1e-6 of the input work)", "1", 0, 1e-2, exclusive_minimum=True),
         "atol": Key(NUMBER, 1e-12, "IDA absolute tolerance", "dimensionless", 0, 1e-3, exclusive_minimum=True),
         "max_events": Key(int, 100000, "refuse to continue past this many state events", "", 1),
-        "linear_solver": Key(str, "reduced", "how IDA's Newton iterations are solved: GMRES preconditioned by the "
+        "linear_solver": Key(str, "auto", "how IDA's Newton iterations are solved: GMRES preconditioned by the "
                              "LU of the Jacobian reduced to the displacements (hexbem.linsolve), or SUNDIALS' "
-                             "SuperLU_MT on the full Jacobian; both to the same tolerances", "",
-                             choices=("reduced", "superlu")),
+                             "SuperLU_MT on the full Jacobian, both to the same tolerances; auto: reduced from 200 "
+                             "free particles on (N >= 12), the faster there", "",
+                             choices=("auto", "reduced", "superlu")),
         "energy_tolerance": Key(NUMBER, 1e-4, "warn when the energy-balance residual exceeds this fraction of the "
                                 "input work", "1", 0, 1.0, exclusive_minimum=True),
     },
@@ -280,7 +281,7 @@ class SolverSpec:
     atol: float
     max_events: int
     energy_tolerance: float = 1e-4
-    linear_solver: str = "reduced"
+    linear_solver: str = "auto"
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ that layout make most of J eliminable exactly, before any factorisation:
 Only a rigid lock's contact force has D_k = 0 (a Lagrange multiplier); those stay, as the border of a
 saddle-point matrix [[S, C_k], [W_k, 0]]. At N = 24 (925 free particles, 2438 BKV elements) the
 factorised matrix is 1850 + (rigid locks) instead of 8576 rows, and its LU costs ~5 ms against ~35 ms
-for the full J (scipy's SuperLU, COLAMD; ``validation/bench_run.py``).
+for the full J (scipy's SuperLU, COLAMD, measured on one state with 10 % of the elements slipping or locked).
 
 :class:`Reduction` holds what the pattern of J fixes (its blocks, computed once); :meth:`Reduction.factor`
 is the per-Jacobian work, and :meth:`ReducedFactor.solve` the per-iteration work.

@@ -7,6 +7,10 @@ integrated as five extra quadrature variables (load work, viscous, Bingham and f
 dissipation, and the work done on the far field), so that the energy balance is a check and not a
 by-product of output sampling.
 
+IDA's Newton iterations are solved either by SUNDIALS' SuperLU_MT on the full sparse Jacobian, or by IDA's
+GMRES preconditioned with the exact LU of the Jacobian reduced to the displacements (:mod:`hexbem.linsolve`),
+the faster from N = 12 on (:data:`LINEAR_SOLVERS`, :data:`REDUCED_MIN_FREE`).
+
 Pitfalls designed around (PRACTICE.md): event functions are evaluated from the (t, y, ẏ) IDA
 passes, never from a residual cache; impossible transitions are held at a constant; event
 bookkeeping on the IDA object is not carried across roots (a new object is made after each one); SuperLU_MT's OpenMP spin-wait is avoided by ``OMP_WAIT_POLICY=PASSIVE``,
@@ -33,8 +37,15 @@ from .model import LockError
 FIRST_STEP_FRACTION = 0.25
 
 #: IDA's linear solvers (:func:`integrate`): "reduced" is GMRES preconditioned by the exact LU of the Jacobian
-#: reduced to the displacements (:mod:`hexbem.linsolve`); "superlu" is SUNDIALS' SuperLU_MT on the full Jacobian.
-LINEAR_SOLVERS = ("reduced", "superlu")
+#: reduced to the displacements (:mod:`hexbem.linsolve`); "superlu" is SUNDIALS' SuperLU_MT on the full Jacobian;
+#: "auto" is "reduced" from :data:`REDUCED_MIN_FREE` free particles on, "superlu" below.
+LINEAR_SOLVERS = ("auto", "reduced", "superlu")
+
+#: "auto" takes the reduced solver from this many free particles on. Its Python work per Newton iteration
+#: (two preconditioner solves, the products) is fixed while the LU it saves grows with the lattice: measured
+#: to t = 50 in one sitting, nonlinear-N8-2MN (117 free) reduced 10.1 s / superlu 9.3 s, nonlinear-N12-2MN
+#: (247) 12.4 s / 15.3 s, nonlinear-N24-2MN (925) 44.9 s / 74.7 s.
+REDUCED_MIN_FREE = 200
 
 #: With the "reduced" solver, IDA's request for a new Jacobian is met by the last Jacobian and its LU while
 #: IDA's c_j is within this fraction of the c_j they were made for: GMRES's products take them at the current
@@ -79,7 +90,7 @@ def _events_storm(times: list, window: float, limit: int) -> bool:
 
 
 def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(), progress=None,
-              storm_window=1e-6, storm_limit=200, max_rounds=None, linear_solver="reduced") -> History:
+              storm_window=1e-6, storm_limit=200, max_rounds=None, linear_solver="auto") -> History:
     """Integrate ``dae`` from rest at t = 0 and sample it at the times ``t_out`` (increasing, > 0).
 
     Parameters
@@ -101,6 +112,8 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
 
     if linear_solver not in LINEAR_SOLVERS:
         raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
+    if linear_solver == "auto":
+        linear_solver = "reduced" if dae.n_free >= REDUCED_MIN_FREE else "superlu"
     B = dae.n_nonlinear
     n_dae = dae.size
     n_q = len(QUADRATURES)

@@ -2,7 +2,7 @@
 
 Usage::
 
-    python validation/bench_scale.py [--N 8 12 24 48] [--t-end 200] [--store DIR] [--linear-solver reduced|superlu]
+    python validation/bench_scale.py [--N 8 12 24 48] [--t-end 200] [--store DIR] [--linear-solver auto|reduced|superlu]
 
 For each N it takes ``cases/nonlinear-N{N}-2MN`` (matched inside N = 8, 2 MN, the recursive far field) and
 measures, each in its own subprocess so that its peak resident memory is its own:
@@ -75,8 +75,8 @@ def main(argv=None) -> int:
     parser.add_argument("--N", nargs="+", type=int, default=[8, 12, 24, 48], help="near-field dimensions")
     parser.add_argument("--t-end", type=float, default=200.0, help="simulated time and fit window (default 200)")
     parser.add_argument("--store", default=None, help="far-field store for the fits (default: a fresh temporary one)")
-    parser.add_argument("--linear-solver", choices=("reduced", "superlu"), default=None,
-                        help="the runs' [solver] linear_solver (default: the case's, i.e. reduced)")
+    parser.add_argument("--linear-solver", choices=("auto", "reduced", "superlu"), default=None,
+                        help="the runs' [solver] linear_solver (default: the case's, i.e. auto)")
     args = parser.parse_args(argv)
     for N in args.N:
         if not (ROOT / "cases" / f"nonlinear-N{N}-2MN" / "case.toml").is_file():
