@@ -42,9 +42,10 @@ FIRST_STEP_FRACTION = 0.25
 LINEAR_SOLVERS = ("auto", "reduced", "superlu")
 
 #: "auto" takes the reduced solver from this many free particles on. Its Python work per Newton iteration
-#: (two preconditioner solves, the products) is fixed while the LU it saves grows with the lattice: measured
-#: to t = 50 in one sitting, nonlinear-N8-2MN (117 free) reduced 10.1 s / superlu 9.3 s, nonlinear-N12-2MN
-#: (247) 12.4 s / 15.3 s, nonlinear-N24-2MN (925) 44.9 s / 74.7 s.
+#: (two preconditioner solves, the products) is fixed while the LU it saves grows with the lattice. Measured
+#: to t = 200, each pair in one sitting (validation/bench_scale.py --linear-solver): nonlinear-N8-2MN (117 free)
+#: reduced 23.9 s / superlu 19.0 s, nonlinear-N12-2MN (247) 28.4 s / 32.7 s, nonlinear-N24-2MN (925)
+#: 85.1 s / 159.1 s.
 REDUCED_MIN_FREE = 200
 
 #: With the "reduced" solver, IDA's request for a new Jacobian is met by the last Jacobian and its LU while
