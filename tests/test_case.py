@@ -80,6 +80,8 @@ BAD = [
     # A layered medium ([[medium.layers]]).
     ("[medium]\nbase = \"rigid\"\n", r"base = 'rigid' needs \[\[medium.layers\]\] above it"),
     ("[medium]\nbase = \"bedrock\"\n", r"base = 'bedrock' is not allowed; choose one of 'none', 'rigid'"),
+    ("[solver]\nlinear_solver = \"lu\"\n",
+     r"\[solver\] linear_solver = 'lu' is not allowed; choose one of 'auto', 'reduced', 'superlu'"),
     ("[[medium.layers]]\nrows = 0\n", r"\[medium.layers\[0\]\] rows = 0 is out of range; it must be >= 1"),
     ("[[medium.layers]]\nrows = 2.5\n", r"\[medium.layers\[0\]\] rows must be an integer"),
     ("[[medium.layers]]\nrows = 9\nyoungs_modulus = 0.0\n[[medium.layers]]\n",

@@ -10,6 +10,7 @@ from hexbem import rheology as rh
 from hexbem.case import load_case
 from hexbem.linsolve import Reduction
 from hexbem.simulation import simulate
+from hexbem.solver import integrate
 
 from test_model import _dae, _point
 from test_solver import NONLINEAR
@@ -95,3 +96,9 @@ def test_the_two_linear_solvers_give_the_same_run(tmp_path):
     assert np.abs(u_a - u_b).max() <= 1e-5 * np.abs(u_b).max()
     assert ha.event_element == hb.event_element and len(ha.event_element) > 10
     assert np.abs(np.array(ha.event_time) - np.array(hb.event_time)).max() < 1e-4
+
+
+def test_an_unknown_linear_solver_is_refused():
+    _, dae = _dae(True)
+    with pytest.raises(ValueError, match=r"linear_solver must be one of \('auto', 'reduced', 'superlu'\), got 'lu'"):
+        integrate(dae, [1.0], linear_solver="lu")
