@@ -23,7 +23,7 @@ import pytest
 import scipy.linalg
 import scipy.special
 
-from hexbem import ilt
+from hexbem import dehoog_series, ilt
 from hexbem.ilt import (
     DeHoogPlan,
     InverseResult,
@@ -569,6 +569,6 @@ def test_bordered_pade_fallback(monkeypatch):
         E = ac.shape[1]
         return np.full((M, E), np.nan, dtype=complex), np.full((M + 1, E), np.nan, dtype=complex)
 
-    monkeypatch.setattr(ilt, "_bordered_pade", broken)
+    monkeypatch.setattr(dehoog_series, "_bordered_pade", broken)
     b = dehoog(F, t, algorithm="toeplitz")
     assert np.abs(a.values - b.values).max() < 1e-11 * np.abs(a.values).max()
