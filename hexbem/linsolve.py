@@ -132,9 +132,10 @@ class Reduction:
             raise ValueError(f"J's data have {data.size} values; the pattern has {self.rows.size} entries")
         m = {name: b.matrix(data) for name, b in self.blocks.items()}
         D = m["zz"].diagonal() if self.nz else np.zeros(0)
-        scale = np.abs(D).max() if D.size else 0.0
-        keep = np.flatnonzero(np.abs(D) <= 1e-14 * max(scale, 1.0))
-        d_inv = np.where(np.abs(D) <= 1e-14 * max(scale, 1.0), 0.0, 1.0 / np.where(D == 0, 1.0, D))
+        held = np.abs(D) <= 1e-14 * max(np.abs(D).max(initial=0.0), 1.0)    # multipliers: D = 0
+        keep = np.flatnonzero(held)
+        d_inv = np.zeros_like(D)
+        d_inv[~held] = 1.0 / D[~held]
         W = (m["zu"] + cj * m["zv"]).tocsr()
         S = m["vu"] + cj * m["vv"]
         if self.nz:
@@ -143,7 +144,7 @@ class Reduction:
             K = sp.bmat([[S, m["vz"][:, keep]], [W[keep], sp.diags(D[keep])]], format="csc")
         else:
             K = S.tocsc()
-        return ReducedFactor(self, cj, m, W, D, d_inv, keep, spl.splu(K, permc_spec=permc_spec))
+        return ReducedFactor(self, cj, m, W, d_inv, keep, spl.splu(K, permc_spec=permc_spec))
 
 
 @dataclass(frozen=True, eq=False)
@@ -154,7 +155,6 @@ class ReducedFactor:
     cj: float
     m: dict
     W: sp.csr_matrix
-    D: np.ndarray
     d_inv: np.ndarray
     keep: np.ndarray
     lu: spl.SuperLU

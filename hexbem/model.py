@@ -448,17 +448,19 @@ class LatticeDAE:
         r5 = oV + 2 * ends[:, :, None, None, None] + pq[:, None]
         c5 = 2 * ends[:, None, :, None, None] + pq
         s5 = (sgn[:, None] * sgn)[None, :, :, None, None]
-        ok5 = (free_end[:, :, None] & free_end[:, None, :])[:, :, :, None, None] & np.ones((2, 2), bool)
+        # The masks of entries on fixed particles matter only to the pattern (``index``).
+        ok5 = (free_end[:, :, None] & free_end[:, None, :])[:, :, :, None, None] & np.ones((2, 2), bool) \
+            if index else None
         add(r5, oU + c5, s5 * G[:, None, None], valid=ok5)
         add(r5, oV + c5, s5 * H[:, None, None], valid=ok5)
         if B:
             k = np.arange(B)
-            nn = n[nl]
-            ends_nl, free_nl = ends[nl], free_end[nl]
+            nn, pd = n[nl], pdv[nl]
+            ends_nl = ends[nl]
             # Momentum rows of end a from the element's ε_B and λ, over (element, a, p).
             r3 = oV + 2 * ends_nl[:, :, None] + pq
             sn = sgn[None, :, None] * nn[:, None, :]
-            ok3 = free_nl[:, :, None] & np.ones(2, bool)
+            ok3 = free_end[nl][:, :, None] & np.ones(2, bool) if index else None
             add(r3, oE + k[:, None, None], F_epsB[nl, None, None] * sn, F_epsBd[nl, None, None] * sn, valid=ok3)
             add(r3, oL + k[:, None, None], F_lam[nl, None, None] * sn, valid=ok3)
         # Kinematic rows u̇ − v and the mass: c_j on u, −1 on v, c_j M on v̇.
@@ -478,8 +480,6 @@ class LatticeDAE:
             add(oV + gdof, oV + gdof, 2 * alpha * mf)
         if B:
             rp = rh.residual_partials(modes.state, self.params)
-            k = np.arange(B)
-            nn, pd = n[nl], pdv[nl]
             # The contact-force rows: λ = 0, or μ (ë + 2a ė + a² (d − d_lock)) in a rigid lock, whose
             # derivatives are taken to first order in the velocities (the curvature term's are left out).
             held = self._rigid_locked(modes)

@@ -132,8 +132,9 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
         p_rad = dae.radiated_power(t, yd, ypd, modes)
         res[n_dae:] = yp[n_dae:] - np.array([p_in, visc, bing, fric, p_rad])
 
-    pattern = sp.block_diag([dae.sparsity(), sp.identity(n_q)], format="csc")
-    nnz_dae = dae.sparsity().nnz
+    dae_pattern = dae.sparsity()
+    pattern = sp.block_diag([dae_pattern, sp.identity(n_q)], format="csc")
+    nnz_dae = dae_pattern.nnz
 
     def jacfn(t, y, yp, res, cj, JJ):
         counters["jacobians"] += 1
@@ -147,10 +148,12 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
     # The "reduced" linear solver: IDA's GMRES with the products of the Jacobian at the current c_j (without
     # the far field's O(h) current-step term, as jacfn) and, as preconditioner, the LU of the Jacobian reduced
     # to the displacements (exact at its own c_j, so GMRES then converges in one iteration).
-    reduction = Reduction.from_pattern(dae.sparsity(), dae.n_free, dae.n_nonlinear) \
+    reduction = Reduction.from_pattern(dae_pattern, dae.n_free, dae.n_nonlinear) \
         if linear_solver == "reduced" else None
     lin = {"factor": None}
-    dae_pattern = dae.sparsity()
+
+    def on_pattern(data):
+        return sp.csc_matrix((data, dae_pattern.indices, dae_pattern.indptr), shape=dae_pattern.shape)
 
     def psetup(t, y, yp, res, cj):
         factor = lin["factor"]
@@ -159,8 +162,7 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
         counters["jacobians"] += 1
         counters["factorizations"] += 1
         jy, jyp = dae.jacobian_parts(t, y[:n_dae], yp[:n_dae], modes)
-        lin["jy"] = sp.csc_matrix((jy, dae_pattern.indices, dae_pattern.indptr), shape=dae_pattern.shape)
-        lin["jyp"] = sp.csc_matrix((jyp, dae_pattern.indices, dae_pattern.indptr), shape=dae_pattern.shape)
+        lin["jy"], lin["jyp"] = on_pattern(jy), on_pattern(jyp)
         lin["factor"] = reduction.factor(jy + cj * jyp, cj)
 
     def psolve(t, y, yp, res, r, z, cj, delta):
