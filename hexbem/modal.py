@@ -286,6 +286,31 @@ def _hop_levels(K, n: int) -> np.ndarray:
     return level
 
 
+def _cholesky_qr2(W):
+    """W = Q R with orthonormal Q and upper triangular R of positive diagonal (the unique QR), by CholeskyQR2.
+
+    Two passes of Q ← Q R_k⁻¹, R_kᵀ R_k = QᵀQ (Yamamoto, Nakatsukasa, Yanagisawa & Fukaya 2015): level-3 BLAS
+    only, orthogonal to rounding while cond(W) ≲ u^{-1/2}. Measured at N = 24 (101 blocks, tall blocks of
+    up to ~10⁵ rows and 73 columns): the recurrence's QRs took 22 of its 43 s with Householder
+    (``numpy.linalg.qr``). Returns ``(None, None)`` when W is too ill-conditioned for it (the first pass leaves
+    QᵀQ off the identity by more than 1e-4, i.e. cond(W) ≳ 10⁶, or its Cholesky fails): the caller then
+    uses Householder QR.
+    """
+    Q, R = W, None
+    for sweep in range(2):
+        G = Q.T @ Q
+        if sweep == 1 and np.abs(G - np.eye(G.shape[0])).max() > 1e-4:
+            return None, None
+        try:
+            Rk = np.linalg.cholesky(G).T
+        except np.linalg.LinAlgError:
+            return None, None
+        # Q Rk⁻¹ as one GEMM with the small triangular inverse (a TRSM on the tall Q took 3× as long)
+        Q = Q @ sla.solve_triangular(Rk, np.eye(Rk.shape[0]), check_finite=False)
+        R = Rk if R is None else Rk @ R
+    return Q, R
+
+
 def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
     """k blocks of the block Lanczos recurrence of the symmetric sparse A from the orthonormal Q0.
 
@@ -319,10 +344,12 @@ def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
             progress(offset + j + 1, total)
         if j == k - 1:
             break
-        Qn, R = np.linalg.qr(W)
-        # A sign convention that makes B_j's diagonal positive (unique QR).
-        sgn = np.where(np.diag(R) < 0, -1.0, 1.0)
-        Qn, R = Qn * sgn, sgn[:, None] * R
+        Qn, R = _cholesky_qr2(W)
+        if Qn is None:
+            Qn, R = np.linalg.qr(W)
+            # A sign convention that makes B_j's diagonal positive (unique QR), as CholeskyQR's.
+            sgn = np.where(np.diag(R) < 0, -1.0, 1.0)
+            Qn, R = Qn * sgn, sgn[:, None] * R
         if np.abs(np.diag(R)).min() < DEFLATION_TOL:
             Qn, R, piv = sla.qr(W, mode="economic", pivoting=True)
             keep = int(np.count_nonzero(np.abs(np.diag(R)) >= DEFLATION_TOL))
@@ -434,6 +461,10 @@ def modal_series(t, poles, zeta: float, derivative: int = 2) -> np.ndarray:
     t = np.asarray(t, dtype=float).ravel()
     disc = np.sqrt((zeta * lam) ** 2 - lam + 0j)
     r1, r2 = -zeta * lam + disc, -zeta * lam - disc
+    over = zeta * zeta * lam > 1.0
+    if not over.any():
+        # r2 = r̄1: (r1ᵈ e^{r1 t} − r2ᵈ e^{r2 t}) / (r1 − r2) = Im(r1ᵈ e^{r1 t}) / Im r1, one exponential
+        return np.imag(r1**derivative * np.exp(np.outer(t, r1))) / r1.imag
     e1, e2 = np.exp(np.outer(t, r1)), np.exp(np.outer(t, r2))
     return np.real((r1**derivative * e1 - r2**derivative * e2) / (r1 - r2))
 
@@ -464,40 +495,66 @@ def modal_kernels(t, poles, vectors, zeta: float, derivatives=(0, 1, 2), chunk: 
     return tuple(out)
 
 
-def _parity_ddot(t, c: LanczosCoefficients, theta, U, zeta):
-    """β̈(t) contribution of one parity in canonical coordinates, (len(t), n, n).
+def _parity_gram_series(t, theta, U, zeta, mode_block: int = 2048) -> np.ndarray:
+    """G(t) = U diag(z̈(t)) Uᵀ of one parity's quadrature (θ, U) at the times t, packed: (len(t), b(b+1)/2),
+    the entries a ≤ b of the symmetric G in :func:`numpy.triu_indices` order.
 
-    Evaluated as C G(t) Cᵀ with G = U diag(z̈(t)) Uᵀ in the parity's b = n/2 coordinates and
-    C = M_F^{-1/2}·basis (n, b): a quarter of the work of the canonical outer products.
+    Summed over blocks of ``mode_block`` modes, so that the products U_a U_b of one block, not of all
+    P modes (b(b+1)/2 × P: 1.2 GB at N = 48), are held at a time; the symmetry halves the GEMM.
     """
+    iu, ju = np.triu_indices(U.shape[0])
+    out = np.zeros((np.size(t), iu.size))
+    for a in range(0, theta.size, mode_block):
+        sl = slice(a, a + mode_block)
+        out += modal_series(t, theta[sl], zeta, 2) @ (U[iu, sl] * U[ju, sl]).T
+    return out
+
+
+def _canonical(c: LanczosCoefficients, packed) -> np.ndarray:
+    """C G Cᵀ (T, n, n) in canonical coordinates from one parity's packed G (T, b(b+1)/2), C = M_F^{-1/2}·basis."""
+    b = c.basis.shape[1]
+    iu, ju = np.triu_indices(b)
+    G = np.empty((packed.shape[0], b, b))
+    G[:, iu, ju] = packed
+    G[:, ju, iu] = packed
     C = c.scale[:, None] * c.basis
-    b = U.shape[0]
-    UU = (U[:, None, :] * U[None, :, :]).reshape(b * b, -1)
-    G = (modal_series(t, theta, zeta, 2) @ UU.T).reshape(-1, b, b)
     return np.einsum("ia,tab,jb->tij", C, G, C, optimize=True)
 
 
-def _estimate_t(coefficients, quads, quads_coarse, zeta, t):
+def _parity_ddot(t, c: LanczosCoefficients, theta, U, zeta):
+    """β̈(t) contribution of one parity in canonical coordinates, (len(t), n, n).
+
+    Evaluated as C G(t) Cᵀ with G = U diag(z̈(t)) Uᵀ in the parity's b = n/2 coordinates
+    (:func:`_parity_gram_series`): a quarter of the work of the canonical outer products.
+    """
+    return _canonical(c, _parity_gram_series(t, theta, U, zeta))
+
+
+def _estimate_t(coefficients, quads, quads_coarse, zeta, t, chunk: int = 256):
     """max_t |β̈_k − β̈_{k−Δ}| / max_t |β̈_k| over the grid t (parity-wise evaluation).
 
     Returns that number, the per-time difference relative to the same max (len(t),) and the per-time
     max |β̈_k(t)| over the entries (len(t),), which give the estimate of any shorter window
     (:meth:`ModalFit.error_t_within`).
+
+    Each parity's G(t) is formed once on the whole grid, packed (:func:`_parity_gram_series`: 43 MB per
+    parity and quadrature at N = 24 and t_window = 200, 170 MB at N = 48); the canonical n × n values,
+    whose maxima are wanted, only per ``chunk`` of times.
     """
-    n = coefficients[0].scale.size
-    diff = np.zeros(t.size)
+    fine = [_parity_gram_series(t, th, U, zeta) for (th, U) in quads]
+    diff = []
+    for f, (th, U) in zip(fine, quads_coarse):
+        d = _parity_gram_series(t, th, U, zeta)
+        np.subtract(f, d, out=d)
+        diff.append(d)
+    err = np.zeros(t.size)
     peak_t = np.zeros(t.size)
-    for a in range(0, t.size, 256):
-        sl = slice(a, a + 256)
-        fine = np.zeros((len(t[sl]), n, n))
-        coarse = np.zeros_like(fine)
-        for c, (th, U), (th2, U2) in zip(coefficients, quads, quads_coarse):
-            fine += _parity_ddot(t[sl], c, th, U, zeta)
-            coarse += _parity_ddot(t[sl], c, th2, U2, zeta)
-        diff[sl] = np.abs(fine - coarse).max(axis=(1, 2))
-        peak_t[sl] = np.abs(fine).max(axis=(1, 2))
+    for a in range(0, t.size, chunk):
+        sl = slice(a, a + chunk)
+        peak_t[sl] = np.abs(sum(_canonical(c, f[sl]) for c, f in zip(coefficients, fine))).max(axis=(1, 2))
+        err[sl] = np.abs(sum(_canonical(c, d[sl]) for c, d in zip(coefficients, diff))).max(axis=(1, 2))
     peak = float(peak_t.max())
-    return float(diff.max() / peak), diff / peak, peak_t
+    return float(err.max() / peak), err / peak, peak_t
 
 
 def _assemble(coefficients, quads):

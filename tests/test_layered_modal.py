@@ -52,8 +52,11 @@ def test_sum_rule_and_passivity(fit3):
     # half the half-plane's there); poles inside the spectrum's hull, 0 < λ ≤ 2.05·max(e/r).
     minv = inverse_far_mass(3, PROP)
     assert np.abs(minv / inverse_far_mass(3) - 1).max() >= 0.5 - 1e-12
+    # The sum rule holds to the orthogonality of the eigenvectors, which MRRR gives to O(n u) for the order n of
+    # each parity's Jacobi matrix (LAPACK dstemr): here P/2 = 269, 6e-14 (measured 7e-15 and 1.1e-14 for two
+    # Lanczos matrices of this medium that differ by rounding; an error in the rule would be O(1e-3)).
     S = fit3.vectors @ fit3.vectors.T
-    assert np.abs(S - np.diag(minv)).max() < 1e-14 * minv.max()
+    assert np.abs(S - np.diag(minv)).max() < fit3.n_poles / 2 * np.finfo(float).eps * minv.max()
     assert fit3.poles.min() > 0 and fit3.poles.max() < 2.05 * 2.0
     # below the layer's first cut-off nothing radiates: no pole under it
     assert math.sqrt(fit3.poles.min()) >= PROP.cutoffs(1)[0] * (1 - 1e-6)
@@ -86,8 +89,10 @@ def test_hash_and_file_round_trip(fit3, tmp_path):
     back = load_modal_fit(save_modal_fit(fit3, tmp_path / "m.nc"))
     assert back.medium == PROP and back.info["hash"] == fit3.info["hash"]
     np.testing.assert_array_equal(back.vectors, fit3.vectors)
-    # the convolution takes the layered M_F⁻¹: its correction Σ v_q v_qᵀ − M_F⁻¹ is rounding only
-    assert np.abs(back.convolution().correction).max() < 1e-14 * inverse_far_mass(3, PROP).max()
+    # the convolution takes the layered M_F⁻¹: its correction Σ v_q v_qᵀ − M_F⁻¹ is rounding only (O(n u), as
+    # in test_sum_rule_and_passivity)
+    bound = back.n_poles / 2 * np.finfo(float).eps
+    assert np.abs(back.convolution().correction).max() < bound * inverse_far_mass(3, PROP).max()
 
 
 LINEAR = {"medium": {"base": "rigid", "layers": [{"rows": 2},
