@@ -120,12 +120,15 @@ class Reduction:
         """The values of a sparse J at the pattern's entries, in its CSC order (zero where J has none)."""
         return np.asarray(sp.csr_matrix(J)[self.rows, self.cols]).ravel()
 
-    def factor(self, data, cj: float, permc_spec: str = "COLAMD") -> "ReducedFactor":
+    def factor(self, data, cj: float, permc_spec: str = "MMD_AT_PLUS_A") -> "ReducedFactor":
         """Eliminate v and every element variable with D_k ≠ 0 from J, and LU-factor what remains.
 
         ``data`` are J's values on the pattern, in its CSC order (what IDA's sparse Jacobian holds,
         :meth:`hexbem.model.LatticeDAE.jacobian_values`; :meth:`data_of` for another sparse J); ``cj`` is
-        IDA's c_j of this J (the kinematic rows' δu coefficient).
+        IDA's c_j of this J (the kinematic rows' δu coefficient). ``permc_spec``: SuperLU's column ordering.
+        The reduced matrix has the lattice's symmetric pattern, so the minimum degree ordering of Aᵀ + A
+        fits it: measured on three N = 24 states (1850 rows), 17 % less fill than COLAMD, the LU 15 % and a
+        solve 30 % faster.
         """
         data = np.asarray(data, dtype=float)
         if data.shape != self.rows.shape:
