@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit
 
 from . import rheology as rh
 from .assembly import ELEMENT_STIFFNESS
@@ -180,24 +181,19 @@ class LatticeDAE:
         self._cache["kinematics"] = (u.copy(), v.copy(), out)
         return out
 
-    def _kinematics(self, u, v):
-        i, j = self.bonds[:, 0], self.bonds[:, 1]
-        if "rest" not in self._cache:     # the reference geometry, fixed
+    def _kinematics_data(self):
+        """(bonds, rest vectors, rest lengths d0, rest directions n0, geometric): the fixed reference geometry."""
+        if "rest" not in self._cache:
+            i, j = self.bonds[:, 0], self.bonds[:, 1]
             rest = self.position[j] - self.position[i]
             d0 = np.linalg.norm(rest, axis=1)
-            self._cache["rest"] = (rest, d0, rest / d0[:, None])
-        rest, d0, n0 = self._cache["rest"]
-        du = u[j] - u[i]
-        dv = v[j] - v[i]
-        cur = rest + du
-        d_cur = np.linalg.norm(cur, axis=1)
-        g = self.geometric[:, None]
-        n = np.where(g, cur / d_cur[:, None], n0)
-        e_lin = np.einsum("ek,ek->e", n0, du)
-        e = np.where(self.geometric, d_cur - d0, e_lin)
-        d = np.where(self.geometric, d_cur, d0 + e_lin)
-        edot = np.einsum("ek,ek->e", n, dv)
-        return n, d, e, edot, dv
+            self._cache["rest"] = (np.ascontiguousarray(self.bonds, dtype=np.int64), rest, d0, rest / d0[:, None],
+                                   np.ascontiguousarray(self.geometric, dtype=np.bool_))
+        return self._cache["rest"]
+
+    def _kinematics(self, u, v):
+        return _element_kinematics(*self._kinematics_data(), np.ascontiguousarray(u, dtype=float),
+                                   np.ascontiguousarray(v, dtype=float))
 
     def element_forces(self, modes, e, edot, d, epsB, epsBdot, lam):
         """Axial force of every element (tension positive): KV for linear ones, BKV law for the others."""
@@ -214,12 +210,8 @@ class LatticeDAE:
         A tensile element pulls its first end towards the second (force +F n on it), so the restoring
         force that stands with M v̇ on the left of the momentum equation is −F n there.
         """
-        P = self.n_particles
-        i, j = self.bonds[:, 0], self.bonds[:, 1]
-        out = np.empty((P, 2))
-        for k in (0, 1):
-            out[:, k] = np.bincount(j, F * n[:, k], minlength=P) - np.bincount(i, F * n[:, k], minlength=P)
-        return out
+        return _nodal_forces(self._kinematics_data()[0], np.ascontiguousarray(F, dtype=float),
+                             np.ascontiguousarray(n, dtype=float), self.n_particles)
 
     def external_force(self, t):
         """f_ext (P, 2) at time t: Σ_k F_k(t) d_k on the loaded particles (several may share one)."""
@@ -635,6 +627,53 @@ class LatticeDAE:
 
 class LockError(ArithmeticError):
     """The rigid locks cannot be resolved (their constraints are dependent)."""
+
+
+@njit(cache=True)
+def _element_kinematics(bonds, rest, d0, n0, geometric, u, v):    # pragma: no cover (compiled)
+    # Per element: the unit direction n, the length d, the elongation e, its rate ė = n·Δv, and Δv. Geometric
+    # elements use the current length and direction; the others the reference direction n0 (e = n0·Δu, d =
+    # d0 + e). One pass over the elements: the numpy form took ~0.4 ms at N = 24 (2 800 elements), most of
+    # it in temporaries, and was called ~2.5 times per step.
+    E = bonds.shape[0]
+    n = np.empty((E, 2))
+    d = np.empty(E)
+    e = np.empty(E)
+    edot = np.empty(E)
+    dv = np.empty((E, 2))
+    for k in range(E):
+        a, b = bonds[k, 0], bonds[k, 1]
+        dux, duz = u[b, 0] - u[a, 0], u[b, 1] - u[a, 1]
+        dvx, dvz = v[b, 0] - v[a, 0], v[b, 1] - v[a, 1]
+        if geometric[k]:
+            cx, cz = rest[k, 0] + dux, rest[k, 1] + duz
+            dc = np.sqrt(cx * cx + cz * cz)
+            nx, nz = cx / dc, cz / dc
+            e[k] = dc - d0[k]
+            d[k] = dc
+        else:
+            nx, nz = n0[k, 0], n0[k, 1]
+            el = nx * dux + nz * duz
+            e[k] = el
+            d[k] = d0[k] + el
+        n[k, 0], n[k, 1] = nx, nz
+        edot[k] = nx * dvx + nz * dvz
+        dv[k, 0], dv[k, 1] = dvx, dvz
+    return n, d, e, edot, dv
+
+
+@njit(cache=True)
+def _nodal_forces(bonds, F, n, P):    # pragma: no cover (compiled)
+    # −F n on each element's first end and +F n on its second, summed per particle (P, 2)
+    out = np.zeros((P, 2))
+    for k in range(bonds.shape[0]):
+        a, b = bonds[k, 0], bonds[k, 1]
+        fx, fz = F[k] * n[k, 0], F[k] * n[k, 1]
+        out[b, 0] += fx
+        out[b, 1] += fz
+        out[a, 0] -= fx
+        out[a, 1] -= fz
+    return out
 
 
 def _csc_coords(m: sp.csc_matrix):
