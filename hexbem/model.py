@@ -379,124 +379,55 @@ class LatticeDAE:
         dof[self.free] = np.arange(self.n_free)
         return dof
 
-    def _entries(self, t, y, yp, modes, index=False):
-        """COO (rows, cols, ∂F/∂y, ∂F/∂ẏ) of the Jacobian ∂F/∂y + c_j ∂F/∂ẏ, both parts on one pattern.
+    def _entries(self, t, y, yp, modes, slot=None):
+        """The Jacobian ∂F/∂y + c_j ∂F/∂ẏ, both parts on one pattern (:func:`_jacobian_entries` lists its blocks).
 
-        Zeros are kept so that the pattern is state-independent, and the blocks run over all elements: an
-        entry on a fixed particle has row −1 (rows and cols only with ``index``, else None: they never change).
+        Without ``slot``: COO (rows, cols, ∂F/∂y, ∂F/∂ẏ), zeros kept so that the pattern is state-independent;
+        the blocks run over all elements, and an entry on a fixed particle has row −1. With ``slot`` (the CSC
+        slot of every COO entry, nnz for the dropped ones; :meth:`sparsity`): (∂F/∂y, ∂F/∂ẏ) as CSC data.
         """
+        index = slot is None
         Fn, B = self.n_free, self.n_nonlinear
-        oU, oV, oE, oL = 0, 2 * Fn, 4 * Fn, 4 * Fn + B
         dof = self._dof_of_particle()
         u_f, v_f, epsB = self.split(y)
         _, vp_f, epsBdot = self.split(yp)
         lam = self.contact_force(y)
-        u, v = self.full(u_f), self.full(v_f)
-        n, d, e, edot, dv = self.kinematics(u, v)
+        n, d, e, edot, dv = self.kinematics(self.full(u_f), self.full(v_f))
         nl = self.nonlinear
-        E = len(self.bonds)
         # Element force partials: KV for linear elements, the state law for BKV ones.
-        Fe = self.K_e.copy()
-        Fed = self.C_e.copy()
-        F_epsB = np.zeros(E)
-        F_epsBd = np.zeros(E)
-        F_lam = np.zeros(E)
+        Fe, Fed = self.K_e.copy(), self.C_e.copy()
+        F = self.element_forces(modes, e, edot, d, epsB, epsBdot, lam)
         if B:
             fp = rh.force_partials(modes.state, self.params)
+            rp = rh.residual_partials(modes.state, self.params)
             Fe[nl] = fp.dF_de + fp.dF_dd
             Fed[nl] = fp.dF_dedot
-            F_epsB[nl] = fp.dF_depsB
-            F_epsBd[nl] = fp.dF_depsBdot
-            F_lam[nl] = fp.dF_dlam
-        F = self.element_forces(modes, e, edot, d, epsB, epsBdot, lam)
-        geo = self.geometric
-        proj = np.eye(2)[None] - n[:, :, None] * n[:, None, :]           # I − n nᵀ
-        inv_d = np.where(geo, 1.0 / d, 0.0)
-        pdv = np.einsum("eab,eb->ea", proj, dv) * inv_d[:, None]         # ∂ė/∂u_j (geometric only)
-        # G = ∂(F n)/∂u_j and H = ∂(F n)/∂v_j, per element 2×2.
-        G = (Fe[:, None, None] * n[:, :, None] * n[:, None, :]
-             + Fed[:, None, None] * n[:, :, None] * pdv[:, None, :]
-             + (F * inv_d)[:, None, None] * proj)
-        H = Fed[:, None, None] * n[:, :, None] * n[:, None, :]
-        rows, cols, vals, vals_p = [], [], [], []
-
-        def add(r, c, v, vp=0.0, valid=None):
-            # One block of entries over all elements; those on a fixed particle (``valid`` False) get row −1,
-            # and are dropped by the pattern. Only the first call (the pattern's) needs the indices.
-            shape = np.broadcast_shapes(np.shape(r), np.shape(c), np.shape(v), np.shape(vp))
-            if index:
-                r, c = np.broadcast_to(r, shape), np.broadcast_to(c, shape)
-                rows.append((r if valid is None else np.where(valid, r, -1)).ravel())
-                cols.append(c.ravel())
-            vals.append(np.broadcast_to(v, shape).ravel())
-            vals_p.append(np.broadcast_to(vp, shape).ravel())
-
-        sgn = np.array([-1.0, 1.0])               # the force on end a of an element is s_a F n
-        pq = np.arange(2)
-        ends = dof[self.bonds]                    # (E, 2) dofs of the ends, −1 when fixed
-        free_end = ends >= 0
-        # Momentum rows of end a from the dofs of end b, over (element, a, b, p, q): ∂f_a/∂x_b = s_a s_b
-        # ∂(F n)/∂x_j with G = ∂(F n)/∂u_j and H = ∂(F n)/∂v_j.
-        r5 = oV + 2 * ends[:, :, None, None, None] + pq[:, None]
-        c5 = 2 * ends[:, None, :, None, None] + pq
-        s5 = (sgn[:, None] * sgn)[None, :, :, None, None]
-        # The masks of entries on fixed particles matter only to the pattern (``index``).
-        ok5 = (free_end[:, :, None] & free_end[:, None, :])[:, :, :, None, None] & np.ones((2, 2), bool) \
-            if index else None
-        add(r5, oU + c5, s5 * G[:, None, None], valid=ok5)
-        add(r5, oV + c5, s5 * H[:, None, None], valid=ok5)
-        if B:
-            k = np.arange(B)
-            nn, pd = n[nl], pdv[nl]
-            ends_nl = ends[nl]
-            # Momentum rows of end a from the element's ε_B and λ, over (element, a, p).
-            r3 = oV + 2 * ends_nl[:, :, None] + pq
-            sn = sgn[None, :, None] * nn[:, None, :]
-            ok3 = free_end[nl][:, :, None] & np.ones(2, bool) if index else None
-            add(r3, oE + k[:, None, None], F_epsB[nl, None, None] * sn, F_epsBd[nl, None, None] * sn, valid=ok3)
-            add(r3, oL + k[:, None, None], F_lam[nl, None, None] * sn, valid=ok3)
-        # Kinematic rows u̇ − v and the mass: c_j on u, −1 on v, c_j M on v̇.
-        idx = np.arange(2 * Fn)
-        add(oU + idx, oU + idx, 0.0, 1.0)
-        add(oU + idx, oV + idx, -1.0)
-        # The far field's implicit current-step term M_F Q g(t) is O(h) and left out: IDA's Newton
-        # iteration then converges linearly with a small factor instead of quadratically.
-        add(oV + idx, oV + idx, 0.0, np.repeat(self.momentum_mass[self.free], 2))
-        if self.boundary is not None:
-            # The stabilisation's M_F (2α v_Γ + α² u_Γ) on the Γ momentum rows (kept at α = 0 for the pattern).
-            bd = self.boundary
-            alpha = bd.history.stabilization
-            gdof = (2 * dof[bd.gamma][:, None] + np.arange(2)).ravel()
-            mf = np.repeat(bd.far_mass, 2)
-            add(oV + gdof, oU + gdof, alpha**2 * mf)
-            add(oV + gdof, oV + gdof, 2 * alpha * mf)
-        if B:
-            rp = rh.residual_partials(modes.state, self.params)
-            # The contact-force rows: λ = 0, or μ (ë + 2a ė + a² (d − d_lock)) in a rigid lock, whose
-            # derivatives are taken to first order in the velocities (the curvature term's are left out).
             held = self._rigid_locked(modes)
             mu = np.where(held, self._reduced_mass(), 0.0)
-            a_s = LOCK_STABILIZATION
-            i, j = self.bonds[nl, 0], self.bonds[nl, 1]
-            vp = self.full(vp_f)
-            pdvp = np.einsum("eab,eb->ea", proj[nl], vp[j] - vp[i]) * inv_d[nl][:, None]
-            dl_du = mu[:, None] * (a_s * a_s * nn + 2 * a_s * pd + pdvp)
-            dl_dv = mu[:, None] * (2 * a_s * nn + 2 * pd)
-            dl_dvp = mu[:, None] * nn
-            # The ε_B and λ rows from the dofs of end b, over (element, b, q).
-            c3 = 2 * ends_nl[:, :, None] + pq
-            sb = sgn[None, :, None]
-            rE, rL = (oE + k)[:, None, None], (oL + k)[:, None, None]
-            add(rE, oU + c3, sb * (rp.dr_de[:, None] * nn + rp.dr_dedot[:, None] * pd)[:, None, :], valid=ok3)
-            add(rE, oV + c3, sb * (rp.dr_dedot[:, None] * nn)[:, None, :], valid=ok3)
-            add(rL, oU + c3, sb * dl_du[:, None, :], valid=ok3)
-            add(rL, oV + c3, sb * dl_dv[:, None, :], sb * dl_dvp[:, None, :], valid=ok3)
-            add(oE + k, oE + k, rp.dr_depsB, rp.dr_depsBdot)
-            add(oL + k, oL + k, np.where(held, 0.0, 1.0))
-        vals, vals_p = np.concatenate(vals), np.concatenate(vals_p)
-        if not index:
-            return None, None, vals, vals_p
-        return np.concatenate(rows), np.concatenate(cols), vals, vals_p
+            element = (fp.dF_depsB, fp.dF_depsBdot, fp.dF_dlam, rp.dr_de, rp.dr_dedot, rp.dr_depsB, rp.dr_depsBdot,
+                       held, mu)
+        else:
+            element = (np.zeros(0),) * 7 + (np.zeros(0, bool), np.zeros(0))
+        vp = self.full(vp_f)
+        i, j = self.bonds[nl, 0], self.bonds[nl, 1]
+        if self.boundary is not None:
+            bd = self.boundary
+            gdof = (2 * dof[bd.gamma][:, None] + np.arange(2)).ravel()
+            mf, alpha = np.repeat(bd.far_mass, 2).astype(float), float(bd.history.stabilization)
+        else:
+            gdof, mf, alpha = np.zeros(0, np.int64), np.zeros(0), 0.0
+        E = len(self.bonds)
+        size = 32 * E + 26 * B + 6 * Fn + 2 * gdof.size
+        rows = np.empty(size if index else 0, np.int64)
+        cols = np.empty(size if index else 0, np.int64)
+        out = size if index else self._cache["pattern"].nnz + 1      # the last slot takes the dropped entries
+        vals, vals_p = np.zeros(out), np.zeros(out)
+        _jacobian_entries(
+            self._kinematics_data()[0], dof, self.geometric, n, d, dv, Fe, Fed, F,
+            np.ascontiguousarray(self.nl_index, dtype=np.int64), *element, LOCK_STABILIZATION,
+            np.ascontiguousarray(vp[j] - vp[i]), np.repeat(self.momentum_mass[self.free], 2).astype(float),
+            gdof.astype(np.int64), mf, alpha, rows, cols, np.zeros(0, np.int64) if index else slot, vals, vals_p)
+        return (rows, cols, vals, vals_p) if index else (vals[:-1], vals_p[:-1])
 
     def jacobian(self, t, y, yp, cj, modes) -> sp.csc_matrix:
         """The Jacobian ∂F/∂y + c_j ∂F/∂ẏ as a CSC matrix on :meth:`sparsity`'s pattern."""
@@ -508,7 +439,7 @@ class LatticeDAE:
         """The state-independent sparsity pattern (ones), and a cached map from COO entries to CSC slots."""
         if "pattern" not in self._cache:
             y = np.zeros(self.size)
-            r, c, _, _ = self._entries(0.0, y, y, rh.Modes.initial(self.params), index=True)
+            r, c, _, _ = self._entries(0.0, y, y, rh.Modes.initial(self.params))
             on = r >= 0
             # Entries 1..nnz → CSC: the summed data tell which CSC slot every COO entry lands in.
             pat = sp.coo_matrix((np.ones(on.sum()), (r[on], c[on])), shape=(self.size, self.size)).tocsc()
@@ -524,10 +455,8 @@ class LatticeDAE:
 
     def jacobian_parts(self, t, y, yp, modes):
         """(∂F/∂y, ∂F/∂ẏ) at (t, y, ẏ) as the CSC data of :meth:`sparsity` (the Jacobian is their sum with c_j)."""
-        nnz = self.sparsity().nnz
-        slot = self._cache["slot"]
-        _, _, v, vp = self._entries(t, y, yp, modes)
-        return np.bincount(slot, v, minlength=nnz + 1)[:nnz], np.bincount(slot, vp, minlength=nnz + 1)[:nnz]
+        self.sparsity()
+        return self._entries(t, y, yp, modes, slot=self._cache["slot"])
 
     def jacobian_values(self, t, y, yp, cj, modes, out):
         """Fill ``out`` (the CSC data of :meth:`sparsity`) with the Jacobian at (t, y, ẏ)."""
@@ -674,6 +603,130 @@ def _nodal_forces(bonds, F, n, P):    # pragma: no cover (compiled)
         out[a, 0] -= fx
         out[a, 1] -= fz
     return out
+
+
+@njit(cache=True, inline="always")
+def _emit(k, v, vp, slot, vals, vals_p):    # pragma: no cover (compiled)
+    if slot.shape[0] == 0:
+        vals[k], vals_p[k] = v, vp
+    else:
+        vals[slot[k]] += v
+        vals_p[slot[k]] += vp
+
+
+@njit(cache=True)
+def _jacobian_entries(bonds, dof, geometric, n, d, dv, Fe, Fed, F, nl_index, F_epsB, F_epsBd, F_lam,
+                      dr_de, dr_dedot, dr_depsB, dr_depsBdot, held, mu, a_s, dvp_nl, mom2, gdof, mf, alpha,
+                      rows, cols, slot, vals, vals_p):    # pragma: no cover (compiled; checked against
+    # finite differences in tests/test_model.py)
+    # The Jacobian's COO entries, in this order (the layout is fixed: the pattern is built from it once):
+    #   1. momentum rows of end a from u of end b, per (element, a, b, p, q): s_a s_b G_pq with
+    #      G = ∂(F n)/∂u_j = F_e n nᵀ + F_ė n (∂ė/∂u_j)ᵀ + (F/d)(I − n nᵀ), ∂ė/∂u_j = (I − n nᵀ)Δv/d (geometric);
+    #   2. the same from v: s_a s_b H_pq, H = F_ė n nᵀ;
+    #   3., 4. momentum rows of end a from each nonlinear element's ε_B and λ, per (element, a, p);
+    #   5.–7. the kinematic rows u̇ − v (c_j on u, −1 on v) and the mass (c_j M on v̇);
+    #   8. the stabilisation's M_F (α² u_Γ + 2α v_Γ) on the Γ momentum rows (kept at α = 0 for the pattern);
+    #   9. the ε_B and λ rows from u and v of end b, per (element, b, q): the flow rule's partials, and the
+    #      rigid lock's μ (ë + 2a ė + a² (d − d_lock)) to first order in the velocities (no curvature term);
+    #  10. the diagonals of the ε_B and λ rows.
+    # With an empty ``slot`` the entries are written in COO order, with their rows and columns (an entry on a
+    # fixed particle gets row −1); else each value is added to its CSC slot ``slot[k]`` (nnz: dropped).
+    index = slot.shape[0] == 0
+    E, B, F2, nG = bonds.shape[0], nl_index.shape[0], mom2.shape[0], gdof.shape[0]
+    oU, oV, oE, oL = 0, F2, 2 * F2, 2 * F2 + B
+    sgn = (-1.0, 1.0)
+    pdv = np.empty((E, 2))
+    k = 0
+    for block in range(2):                                        # 1. (from u) and 2. (from v)
+        for el in range(E):
+            nx, nz = n[el, 0], n[el, 1]
+            inv_d = 1.0 / d[el] if geometric[el] else 0.0
+            p00, p01, p11 = 1.0 - nx * nx, -nx * nz, 1.0 - nz * nz
+            px = (p00 * dv[el, 0] + p01 * dv[el, 1]) * inv_d
+            pz = (p01 * dv[el, 0] + p11 * dv[el, 1]) * inv_d
+            pdv[el, 0], pdv[el, 1] = px, pz
+            nv = (nx, nz)
+            pv = (px, pz)
+            pr = ((p00, p01), (p01, p11))
+            for a in range(2):
+                for b in range(2):
+                    s = sgn[a] * sgn[b]
+                    ok = dof[bonds[el, a]] >= 0 and dof[bonds[el, b]] >= 0
+                    for p in range(2):
+                        for q in range(2):
+                            if block == 0:
+                                g = Fe[el] * nv[p] * nv[q] + Fed[el] * nv[p] * pv[q] + F[el] * inv_d * pr[p][q]
+                            else:
+                                g = Fed[el] * nv[p] * nv[q]
+                            _emit(k, s * g, 0.0, slot, vals, vals_p)
+                            if index:
+                                rows[k] = oV + 2 * dof[bonds[el, a]] + p if ok else -1
+                                cols[k] = (oU if block == 0 else oV) + 2 * dof[bonds[el, b]] + q
+                            k += 1
+    for block in range(2):                                        # 3. (ε_B) and 4. (λ)
+        for m in range(B):
+            el = nl_index[m]
+            for a in range(2):
+                ok = dof[bonds[el, a]] >= 0
+                for p in range(2):
+                    sn = sgn[a] * n[el, p]
+                    _emit(k, (F_epsB[m] if block == 0 else F_lam[m]) * sn, F_epsBd[m] * sn if block == 0 else 0.0,
+                          slot, vals, vals_p)
+                    if index:
+                        rows[k] = oV + 2 * dof[bonds[el, a]] + p if ok else -1
+                        cols[k] = (oE if block == 0 else oL) + m
+                    k += 1
+    for block in range(3):                                        # 5.–7.
+        for r in range(F2):
+            _emit(k, -1.0 if block == 1 else 0.0, 1.0 if block == 0 else (mom2[r] if block == 2 else 0.0),
+                  slot, vals, vals_p)
+            if index:
+                rows[k] = (oV if block == 2 else oU) + r
+                cols[k] = (oU if block == 0 else oV) + r
+            k += 1
+    for block in range(2):                                        # 8.
+        for r in range(nG):
+            _emit(k, (alpha * alpha if block == 0 else 2.0 * alpha) * mf[r], 0.0, slot, vals, vals_p)
+            if index:
+                rows[k] = oV + gdof[r]
+                cols[k] = (oU if block == 0 else oV) + gdof[r]
+            k += 1
+    for block in range(4):                                        # 9. ε_B from u, v; λ from u, v
+        for m in range(B):
+            el = nl_index[m]
+            inv_d = 1.0 / d[el] if geometric[el] else 0.0
+            nx, nz = n[el, 0], n[el, 1]
+            p00, p01, p11 = 1.0 - nx * nx, -nx * nz, 1.0 - nz * nz
+            vpx = (p00 * dvp_nl[m, 0] + p01 * dvp_nl[m, 1]) * inv_d
+            vpz = (p01 * dvp_nl[m, 0] + p11 * dvp_nl[m, 1]) * inv_d
+            pdvp = (vpx, vpz)
+            for b in range(2):
+                ok = dof[bonds[el, b]] >= 0
+                for q in range(2):
+                    nq, pq = n[el, q], pdv[el, q]
+                    w, wp = 0.0, 0.0
+                    if block == 0:
+                        w = dr_de[m] * nq + dr_dedot[m] * pq
+                    elif block == 1:
+                        w = dr_dedot[m] * nq
+                    elif block == 2:
+                        w = mu[m] * (a_s * a_s * nq + 2.0 * a_s * pq + pdvp[q])
+                    else:
+                        w = mu[m] * (2.0 * a_s * nq + 2.0 * pq)
+                        wp = mu[m] * nq
+                    _emit(k, sgn[b] * w, sgn[b] * wp, slot, vals, vals_p)
+                    if index:
+                        rows[k] = (oE if block < 2 else oL) + m if ok else -1
+                        cols[k] = (oU if block % 2 == 0 else oV) + 2 * dof[bonds[el, b]] + q
+                    k += 1
+    for m in range(B):                                            # 10.
+        _emit(k, dr_depsB[m], dr_depsBdot[m], slot, vals, vals_p)
+        _emit(k + B, 0.0 if held[m] else 1.0, 0.0, slot, vals, vals_p)
+        if index:
+            rows[k], cols[k] = oE + m, oE + m
+            rows[k + B], cols[k + B] = oL + m, oL + m
+        k += 1
+    return k + B
 
 
 def _csc_coords(m: sp.csc_matrix):
