@@ -17,8 +17,10 @@ saddle-point matrix [[S, C_k], [W_k, 0]]. At N = 24 (925 free particles, 2438 BK
 factorised matrix is 1850 + (rigid locks) instead of 8576 rows, and its LU costs ~5 ms against ~35 ms
 for the full J (scipy's SuperLU, COLAMD, measured on one state with 10 % of the elements slipping or locked).
 
-:class:`Reduction` holds what the pattern of J fixes (its blocks, computed once); :meth:`Reduction.factor`
-is the per-Jacobian work, and :meth:`ReducedFactor.solve` the per-iteration work.
+:class:`Reduction` holds what the pattern of J fixes (its blocks, computed once, and where every term of S
+lands, so that S and its border are assembled from J's data by gathers and sums, without sparse products:
+2 ms against 6 ms at N = 24); :meth:`Reduction.factor` is the per-Jacobian work, and :meth:`ReducedFactor.solve`
+the per-iteration work.
 
 >>> import scipy.sparse as sp
 >>> rng = np.random.default_rng(1)
@@ -73,6 +75,94 @@ class _Block:
         return len(self.slot)
 
 
+def _entries_of(block: _Block):
+    """(rows, cols, slots in J's data) of a block's entries, in its CSC order."""
+    return block.indices, np.repeat(np.arange(block.shape[1]), np.diff(block.indptr)), block.slot
+
+
+@dataclass(frozen=True, eq=False)
+class _Schur:
+    """Where every entry of S = J[v, u] + c_j J[v, v] − C D⁻¹ W lands, for its assembly without sparse products.
+
+    S has a fixed pattern (``indptr``, ``indices``, CSC); its data are sums over three lists of terms, each
+    with the CSC position of the term in S (``pos_*``) and the slots of its factors in J's data (slot nnz:
+    the zero appended to the data, for a factor the pattern does not hold). W = J[z, u] + c_j J[z, v] is held
+    on the union of the two patterns, by rows (CSR: ``w_indptr``, ``w_cols``, slots ``w_u``, ``w_v``);
+    C = J[v, z] by its entries (``c_rows``, ``c_cols``, ``c_slot``).
+    """
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    cols: np.ndarray
+    pos_vu: np.ndarray
+    slot_vu: np.ndarray
+    pos_vv: np.ndarray
+    slot_vv: np.ndarray
+    pos_cw: np.ndarray       # one term per pair of a C entry (i, k) and a W entry (k, j)
+    cw_k: np.ndarray
+    cw_c: np.ndarray
+    cw_u: np.ndarray
+    cw_v: np.ndarray
+    w_indptr: np.ndarray
+    w_rows: np.ndarray
+    w_cols: np.ndarray
+    w_u: np.ndarray
+    w_v: np.ndarray
+    c_rows: np.ndarray
+    c_cols: np.ndarray
+    c_slot: np.ndarray
+
+    @classmethod
+    def of(cls, blocks: dict, n2: int, nz: int, missing: int) -> "_Schur":
+        vu_r, vu_c, vu_s = _entries_of(blocks["vu"])
+        vv_r, vv_c, vv_s = _entries_of(blocks["vv"])
+        c_r, c_k, c_s = _entries_of(blocks["vz"])              # sorted by element variable k
+        zu_k, zu_c, zu_s = _entries_of(blocks["zu"])
+        zv_k, zv_c, zv_s = _entries_of(blocks["zv"])
+        key, where = np.unique(np.concatenate([zu_k * n2 + zu_c, zv_k * n2 + zv_c]), return_inverse=True)
+        w_u, w_v = np.full(key.size, missing), np.full(key.size, missing)
+        w_u[where[:zu_k.size]], w_v[where[zu_k.size:]] = zu_s, zv_s
+        w_rows, w_cols = key // n2, key % n2
+        w_indptr = np.searchsorted(w_rows, np.arange(nz + 1))
+        # every C entry (i, k) meets every W entry (k, j) of its row k
+        per = np.diff(w_indptr)[c_k]
+        c_of = np.repeat(np.arange(c_k.size), per)
+        w_of = np.repeat(w_indptr[c_k], per) + np.arange(c_of.size) - np.repeat(np.cumsum(per) - per, per)
+        rows = np.concatenate([vu_r, vv_r, c_r[c_of]])
+        cols = np.concatenate([vu_c, vv_c, w_cols[w_of]])
+        S = sp.csc_matrix((np.ones(rows.size), (rows, cols)), shape=(n2, n2))
+        S.sum_duplicates()
+        S.sort_indices()
+        s_cols = np.repeat(np.arange(n2), np.diff(S.indptr))
+        pos = np.searchsorted(s_cols * n2 + S.indices, cols * n2 + rows)
+        a, b = vu_r.size, vu_r.size + vv_r.size
+        return cls(S.indptr, S.indices, s_cols, pos[:a], vu_s, pos[a:b], vv_s, pos[b:], c_k[c_of], c_s[c_of],
+                   w_u[w_of], w_v[w_of], w_indptr, w_rows, w_cols, w_u, w_v, c_r, c_k, c_s)
+
+    def assemble(self, x, cj: float, d_inv, D, held):
+        """(K, W): the matrix to factorise, S bordered by the held multipliers' rows and columns, and W (CSR).
+
+        ``x``: J's data with a zero appended; ``d_inv``: 1/D_k, 0 where held.
+        """
+        n2, nz = len(self.indptr) - 1, len(self.w_indptr) - 1
+        w = x[self.w_u] + cj * x[self.w_v]
+        W = sp.csr_matrix((w, self.w_cols, self.w_indptr), shape=(nz, n2))
+        nnz = self.indices.size
+        S = (np.bincount(self.pos_vu, x[self.slot_vu], nnz) + cj * np.bincount(self.pos_vv, x[self.slot_vv], nnz)
+             - np.bincount(self.pos_cw, x[self.cw_c] * d_inv[self.cw_k] * (x[self.cw_u] + cj * x[self.cw_v]), nnz))
+        keep = np.flatnonzero(held)
+        if not keep.size:
+            return sp.csc_matrix((S, self.indices, self.indptr), shape=(n2, n2)), W
+        h = keep.size
+        new = np.full(nz, -1)
+        new[keep] = np.arange(h)
+        c_in, w_in = held[self.c_cols], held[self.w_rows]
+        rows = np.concatenate([self.indices, self.c_rows[c_in], n2 + new[self.w_rows[w_in]], n2 + np.arange(h)])
+        cols = np.concatenate([self.cols, n2 + new[self.c_cols[c_in]], self.w_cols[w_in], n2 + np.arange(h)])
+        vals = np.concatenate([S, x[self.c_slot[c_in]], w[w_in], D[keep]])
+        return sp.csc_matrix((vals, (rows, cols)), shape=(n2 + h, n2 + h)), W
+
+
 @dataclass(frozen=True, eq=False)
 class Reduction:
     """The pattern-fixed part of the reduction of J (see the module docstring); built once per pattern.
@@ -87,6 +177,7 @@ class Reduction:
     blocks: dict
     rows: np.ndarray     # the pattern's entries (row, column), in CSC order
     cols: np.ndarray
+    schur: _Schur
 
     @classmethod
     def from_pattern(cls, pattern, n_free: int, n_nonlinear: int) -> "Reduction":
@@ -114,7 +205,7 @@ class Reduction:
         if not (np.array_equal(zz.indices, np.arange(nz)) and np.array_equal(zz.indptr, np.arange(nz + 1))):
             raise ValueError("the element variables' block J[z, z] is not a full diagonal: not a lattice DAE pattern")
         cols = np.repeat(np.arange(pattern.shape[1]), np.diff(pattern.indptr))
-        return cls(n2, nz, blocks, pattern.indices.copy(), cols)
+        return cls(n2, nz, blocks, pattern.indices.copy(), cols, _Schur.of(blocks, n2, nz, pattern.nnz))
 
     def data_of(self, J) -> np.ndarray:
         """The values of a sparse J at the pattern's entries, in its CSC order (zero where J has none)."""
@@ -133,21 +224,14 @@ class Reduction:
         data = np.asarray(data, dtype=float)
         if data.shape != self.rows.shape:
             raise ValueError(f"J's data have {data.size} values; the pattern has {self.rows.size} entries")
-        m = {name: b.matrix(data) for name, b in self.blocks.items()}
-        D = m["zz"].diagonal() if self.nz else np.zeros(0)
+        x = np.append(data, 0.0)
+        D = x[self.blocks["zz"].slot]
         held = np.abs(D) <= 1e-14 * max(np.abs(D).max(initial=0.0), 1.0)    # multipliers: D = 0
-        keep = np.flatnonzero(held)
         d_inv = np.zeros_like(D)
         d_inv[~held] = 1.0 / D[~held]
-        W = (m["zu"] + cj * m["zv"]).tocsr()
-        S = m["vu"] + cj * m["vv"]
-        if self.nz:
-            S = S - m["vz"] @ sp.diags(d_inv) @ W
-        if keep.size:
-            K = sp.bmat([[S, m["vz"][:, keep]], [W[keep], sp.diags(D[keep])]], format="csc")
-        else:
-            K = S.tocsc()
-        return ReducedFactor(self, cj, m, W, d_inv, keep, spl.splu(K, permc_spec=permc_spec))
+        K, W = self.schur.assemble(x, cj, d_inv, D, held)
+        m = {name: self.blocks[name].matrix(data) for name in ("vv", "zv", "vz")}     # for the back-substitution
+        return ReducedFactor(self, cj, m, W, d_inv, np.flatnonzero(held), spl.splu(K, permc_spec=permc_spec))
 
 
 @dataclass(frozen=True, eq=False)
