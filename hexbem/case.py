@@ -171,8 +171,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_events": Key(int, 100000, "refuse to continue past this many state events", "", 1),
         "linear_solver": Key(str, "auto", "how IDA's Newton iterations are solved: GMRES preconditioned by the "
                              "LU of the Jacobian reduced to the displacements (hexbem.linsolve), or SUNDIALS' "
-                             "SuperLU_MT on the full Jacobian, both to the same tolerances; auto: reduced from 200 "
-                             "free particles on (N >= 12), the faster there", "",
+                             "SuperLU_MT on the full Jacobian, both to the same tolerances; auto: reduced from 100 "
+                             "free particles on (N >= 8), the faster there", "",
                              choices=("auto", "reduced", "superlu")),
         "energy_tolerance": Key(NUMBER, 1e-4, "warn when the energy-balance residual exceeds this fraction of the "
                                 "input work", "1", 0, 1.0, exclusive_minimum=True),

@@ -9,7 +9,7 @@ by-product of output sampling.
 
 IDA's Newton iterations are solved either by SUNDIALS' SuperLU_MT on the full sparse Jacobian, or by IDA's
 GMRES preconditioned with the exact LU of the Jacobian reduced to the displacements (:mod:`hexbem.linsolve`),
-the faster from N = 12 on (:data:`LINEAR_SOLVERS`, :data:`REDUCED_MIN_FREE`).
+the faster from N = 8 on (:data:`LINEAR_SOLVERS`, :data:`REDUCED_MIN_FREE`).
 
 Pitfalls designed around (PRACTICE.md): event functions are evaluated from the (t, y, ẏ) IDA
 passes, never from a residual cache; impossible transitions are held at a constant; event
@@ -43,17 +43,22 @@ LINEAR_SOLVERS = ("auto", "reduced", "superlu")
 
 #: "auto" takes the reduced solver from this many free particles on. Its Python work per Newton iteration
 #: (two preconditioner solves, the products) is fixed while the LU it saves grows with the lattice. Measured
-#: to t = 200, each pair in one sitting (validation/bench_scale.py --linear-solver): nonlinear-N8-2MN (117 free)
-#: reduced 23.9 s / superlu 19.0 s, nonlinear-N12-2MN (247) 28.4 s / 32.7 s, nonlinear-N24-2MN (925)
-#: 85.1 s / 159.1 s.
-REDUCED_MIN_FREE = 200
+#: at 1434fca to t = 200, each pair in one sitting (validation/bench_scale.py --linear-solver):
+#: nonlinear-N12-2MN (247 free) reduced 28.4 s / superlu 32.7 s, nonlinear-N24-2MN (925) 85.1 s / 159.1 s;
+#: and at d41d2cd (the reduced matrix assembled without sparse products), nonlinear-N8-2MN (117 free) to
+#: t = 100 in the order superlu, reduced, reduced, superlu: 15.8, 13.1, 15.7, 17.4 s (1220 LUs against
+#: 2223), and its Γ-fixed near field to t = 200 74.6 s (superlu) / 76.4 s (reduced).
+REDUCED_MIN_FREE = 100
 
 #: With the "reduced" solver, IDA's request for a new Jacobian is met by the last Jacobian and its LU while
 #: IDA's c_j is within this fraction of the c_j they were made for: GMRES's products take them at the current
 #: c_j (J_y + c_j J_ẏ, still IDA's modified Newton, with a Jacobian as fresh as IDA's own), and the LU
 #: preconditions them. Measured on nonlinear-N24-2MN to t = 50 (re-assembling at every request, only the LU
 #: kept): 0 (an LU per request) 1324 LUs and 8294 GMRES iterations; 0.6: 744 LUs, 8739 iterations, the same
-#: 52 events; 1.5: GMRES stops converging within its 5 iterations and IDA takes 5× the steps.
+#: 52 events; 1.5: GMRES stops converging within its 5 iterations and IDA takes 5× the steps. On
+#: nonlinear-N48-2MN to t = 200 (at 1434fca): 0.6, 2083 LUs and an energy residual of 1.9e-6; 0 or 0.25 (IDA's
+#: own rule then asks for every LU), 4005 LUs and 5.7e-7, the same 52 events. The reuse costs accuracy at the
+#: 1e-6 level only, within what rtol 1e-8 asks (README "Scale").
 REFACTOR_CJ = 0.6
 
 #: Order of the quadrature variables appended to the state.
