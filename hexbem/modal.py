@@ -92,6 +92,12 @@ The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9
 the direct kernel was not computed: more than 20 min on the shared machine). A fit
 for t_window = 100 used to t = 200 is off by 9e-4: the window is a hard limit, not a soft one.
 
+The table's times predate two changes that leave the fit itself unchanged (the β̈ of N = 12, t_window = 200
+agrees with the previous code's to 3e-14): the recurrence's QRs by CholeskyQR2 (:func:`_cholesky_qr2`) and an
+estimate that forms each parity's G(t) once, packed by symmetry (:func:`_parity_gram_series`). Measured in
+``validation/bench_scale.py`` (README "Scale") at N = 24, t_window = 200: Lanczos / eigen / estimate
+24 / 59 / 8 s, against 28.6 / 54.3 / 14.7 s before, with the eigen-solve's share unchanged.
+
 Layered far fields
 ------------------
 With ``medium`` a :class:`hexbem.layers.Layering` the operator is that of the layered patch
