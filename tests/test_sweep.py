@@ -254,7 +254,10 @@ def test_the_sweep_command_on_a_fresh_case_quiet_then_resumed(tmp_path):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_the_sweep_and_the_same_command_goes_on(tmp_path):
-    d = _case(tmp_path, case=CASE.replace("end = 6.0", "end = 30.0"),
+    # Variants long enough that the sweep still runs when the first one has finished and Ctrl-C is sent (at
+    # t_end = 30 the other three finished within 4 s of the first since the run got ~2x faster, and once in
+    # CI the sweep completed before the interrupt was seen)
+    d = _case(tmp_path, case=CASE.replace("end = 6.0", "end = 60.0"),
               sweep='[sweep]\nname = "c"\n[vary]\n"lattice.seed" = {start = 0, stop = 4}\n')
     runs = d / "sweeps" / "c" / "runs"
     proc = subprocess.Popen([sys.executable, "-m", "hexbem.cli", "sweep", str(d), "--workers", "2"],
