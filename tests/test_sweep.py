@@ -254,14 +254,15 @@ def test_the_sweep_command_on_a_fresh_case_quiet_then_resumed(tmp_path):
 
 @pytest.mark.slow
 def test_ctrl_c_stops_the_sweep_and_the_same_command_goes_on(tmp_path):
-    # Variants long enough that the sweep still runs when the first one has finished and Ctrl-C is sent (at
-    # t_end = 30 the other three finished within 4 s of the first since the run got ~2x faster, and once in
-    # CI the sweep completed before the interrupt was seen)
-    d = _case(tmp_path, case=CASE.replace("end = 6.0", "end = 60.0"),
+    d = _case(tmp_path, case=CASE.replace("end = 6.0", "end = 30.0"),
               sweep='[sweep]\nname = "c"\n[vary]\n"lattice.seed" = {start = 0, stop = 4}\n')
     runs = d / "sweeps" / "c" / "runs"
+    # A command in a terminal's foreground has SIGINT at its default. The tests may not: started from a
+    # non-interactive shell's background job (`cmd &`), every process below ignores SIGINT, the sweep then
+    # never sees the Ctrl-C and completes (measured: two CI runs started so failed here, passing otherwise).
     proc = subprocess.Popen([sys.executable, "-m", "hexbem.cli", "sweep", str(d), "--workers", "2"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not list(runs.glob("*.json")):
         time.sleep(0.2)
