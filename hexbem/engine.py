@@ -137,6 +137,10 @@ def _local_cluster(LocalCluster, n_workers: int):
     the terminal reaches the whole process group, and only this process should act on it (it stops the
     sweep and closes the cluster, which ends the workers); otherwise each worker prints a traceback.
 
+    The scheduler's HTTP server takes a free port (``dashboard_address=":0"``): with None it still tried 8787,
+    and a second cluster on the machine (another user's sweep, or two tests at once) printed Dask's "Port 8787
+    is already in use" warning even under ``--quiet``.
+
     Dask's own log messages below CRITICAL are silenced. A variant's failure reaches the engine as the task's
     exception (recorded with its reason), so the logs add nothing a user needs. And when a Ctrl-C closes the
     scheduler, a worker whose heartbeat was on its way logs an ERROR with a traceback ("Failed to communicate
@@ -146,7 +150,7 @@ def _local_cluster(LocalCluster, n_workers: int):
     import threading
 
     def start():
-        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
+        return LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=":0",
                             silence_logs=logging.CRITICAL)
 
     if threading.current_thread() is not threading.main_thread():
