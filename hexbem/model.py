@@ -416,14 +416,15 @@ class LatticeDAE:
             mf, alpha = np.repeat(bd.far_mass, 2).astype(float), float(bd.history.stabilization)
         else:
             gdof, mf, alpha = np.zeros(0, np.int64), np.zeros(0), 0.0
-        E = len(self.bonds)
+        bonds, _, _, _, geometric = self._kinematics_data()
+        E = len(bonds)
         size = 32 * E + 26 * B + 6 * Fn + 2 * gdof.size
         rows = np.empty(size if index else 0, np.int64)
         cols = np.empty(size if index else 0, np.int64)
         out = size if index else self._cache["pattern"].nnz + 1      # the last slot takes the dropped entries
         vals, vals_p = np.zeros(out), np.zeros(out)
         _jacobian_entries(
-            self._kinematics_data()[0], dof, self.geometric, n, d, dv, Fe, Fed, F,
+            bonds, dof, geometric, n, d, dv, Fe, Fed, F,
             np.ascontiguousarray(self.nl_index, dtype=np.int64), *element, LOCK_STABILIZATION,
             np.ascontiguousarray(vp[j] - vp[i]), np.repeat(self.momentum_mass[self.free], 2).astype(float),
             gdof.astype(np.int64), mf, alpha, rows, cols, np.zeros(0, np.int64) if index else slot, vals, vals_p)
@@ -606,6 +607,14 @@ def _nodal_forces(bonds, F, n, P):    # pragma: no cover (compiled)
 
 
 @njit(cache=True, inline="always")
+def _transverse(nx, nz, x, z, d, geometric):    # pragma: no cover (compiled)
+    # (I − n nᵀ) (x, z) / d for a geometric element, 0 for the others
+    inv_d = 1.0 / d if geometric else 0.0
+    p00, p01, p11 = 1.0 - nx * nx, -nx * nz, 1.0 - nz * nz
+    return (p00 * x + p01 * z) * inv_d, (p01 * x + p11 * z) * inv_d
+
+
+@njit(cache=True, inline="always")
 def _emit(k, v, vp, slot, vals, vals_p):    # pragma: no cover (compiled)
     if slot.shape[0] == 0:
         vals[k], vals_p[k] = v, vp
@@ -635,18 +644,22 @@ def _jacobian_entries(bonds, dof, geometric, n, d, dv, Fe, Fed, F, nl_index, F_e
     E, B, F2, nG = bonds.shape[0], nl_index.shape[0], mom2.shape[0], gdof.shape[0]
     oU, oV, oE, oL = 0, F2, 2 * F2, 2 * F2 + B
     sgn = (-1.0, 1.0)
+    # ∂ė/∂u_j = (I − n nᵀ) Δv / d per element, and the same of Δv̇ per nonlinear element (geometric only)
     pdv = np.empty((E, 2))
+    for el in range(E):
+        pdv[el, 0], pdv[el, 1] = _transverse(n[el, 0], n[el, 1], dv[el, 0], dv[el, 1], d[el], geometric[el])
+    pdvp = np.empty((B, 2))
+    for m in range(B):
+        el = nl_index[m]
+        pdvp[m, 0], pdvp[m, 1] = _transverse(n[el, 0], n[el, 1], dvp_nl[m, 0], dvp_nl[m, 1], d[el], geometric[el])
     k = 0
     for block in range(2):                                        # 1. (from u) and 2. (from v)
         for el in range(E):
             nx, nz = n[el, 0], n[el, 1]
             inv_d = 1.0 / d[el] if geometric[el] else 0.0
             p00, p01, p11 = 1.0 - nx * nx, -nx * nz, 1.0 - nz * nz
-            px = (p00 * dv[el, 0] + p01 * dv[el, 1]) * inv_d
-            pz = (p01 * dv[el, 0] + p11 * dv[el, 1]) * inv_d
-            pdv[el, 0], pdv[el, 1] = px, pz
             nv = (nx, nz)
-            pv = (px, pz)
+            pv = (pdv[el, 0], pdv[el, 1])
             pr = ((p00, p01), (p01, p11))
             for a in range(2):
                 for b in range(2):
@@ -694,12 +707,6 @@ def _jacobian_entries(bonds, dof, geometric, n, d, dv, Fe, Fed, F, nl_index, F_e
     for block in range(4):                                        # 9. ε_B from u, v; λ from u, v
         for m in range(B):
             el = nl_index[m]
-            inv_d = 1.0 / d[el] if geometric[el] else 0.0
-            nx, nz = n[el, 0], n[el, 1]
-            p00, p01, p11 = 1.0 - nx * nx, -nx * nz, 1.0 - nz * nz
-            vpx = (p00 * dvp_nl[m, 0] + p01 * dvp_nl[m, 1]) * inv_d
-            vpz = (p01 * dvp_nl[m, 0] + p11 * dvp_nl[m, 1]) * inv_d
-            pdvp = (vpx, vpz)
             for b in range(2):
                 ok = dof[bonds[el, b]] >= 0
                 for q in range(2):
@@ -710,7 +717,7 @@ def _jacobian_entries(bonds, dof, geometric, n, d, dv, Fe, Fed, F, nl_index, F_e
                     elif block == 1:
                         w = dr_dedot[m] * nq
                     elif block == 2:
-                        w = mu[m] * (a_s * a_s * nq + 2.0 * a_s * pq + pdvp[q])
+                        w = mu[m] * (a_s * a_s * nq + 2.0 * a_s * pq + pdvp[m, q])
                     else:
                         w = mu[m] * (2.0 * a_s * nq + 2.0 * pq)
                         wp = mu[m] * nq
