@@ -13,22 +13,24 @@ How
 1. *Band reduction with tracked rows* (:func:`tridiagonalize`): Givens rotations annihilate each column's
    band entries from the bottom and chase the fill ("bulge") b + 1 rows down to the end (the algorithm of
    LAPACK's ``dsbtrd``, Schwarz 1968), S = R T Rᵀ tridiagonal, R orthogonal. Instead of accumulating the n × n
-   matrix R, only H = R E_m (n × m) is updated, two rows of length m per rotation: ≈ 6 n² b + 3 n² m flops
-   in place of the O(n³) of a dense or banded eigensolver with eigenvectors.
-2. *Tridiagonal eigenproblem* S = Z diag(θ) Zᵀ by LAPACK's MRRR (``dstemr`` via
-   :func:`scipy.linalg.eigh_tridiagonal`), O(n²); then U = Hᵀ Z (one GEMM, 2 m n²).
+   matrix R, only H = R E_m (n × m) is updated, and only by the rotations that annihilate: those that chase a
+   bulge act on rows of H that are still zero (:func:`_reduce`). ≈ 6 n² b + 6 n b m flops, in place of the
+   O(n³) of a dense or banded eigensolver with eigenvectors.
+2. *Tridiagonal eigenproblem with tracked rows* (:func:`tridiagonal_first_rows`): implicit QL (EISPACK's tql2)
+   on S = Z diag(θ) Zᵀ, each of its plane rotations applied to two rows of H, which becomes Zᵀ H = Uᵀ:
+   ≈ 6 n² m flops and no n × n array (Golub & Welsch's scheme for Gauss weights, with m rows in place of one).
 
 Since Y = Rᵀ Z, E_mᵀ Y = (R E_m)ᵀ Z = Hᵀ Z. Both steps are backward stable, so θ and Σ_i u_i u_iᵀ f(θ_i)
-agree with a dense ``eigh`` to rounding (tests/test_bandeig.py: 1e-13 of the largest entry), and
+agree with a dense ``eigh`` to rounding (tests/test_bandeig.py: 1e-12 of the largest entry), and
 Σ_i u_i u_iᵀ = Hᵀ H = I_m to rounding (H has orthonormal columns).
 
-The rotations are a long sequential loop of small scalar updates: they are compiled with numba
-(:func:`numba.njit`, cached on disk after the first call, ≈ 1.5 s). Measured on this 2-core machine
-(one BLAS thread) for the block Jacobi matrix of the half-plane at N = 24, 97 blocks (n = 7081, b = m = 73):
-dense ``scipy.linalg.eigh`` (``evd``) 86 s and 0.8 GB (T and Y); this module 20–30 s (the reduction 10–20 s as
-the machine's speed drifts, 5 s of it for the tracked rows; MRRR 10 s), its largest array MRRR's n × n Z
-(0.4 GB). At N = 48 (n = 14065, b = 145) the flops say ≈ 8× for the reduction and ≈ 4× for MRRR; measured
-(validation/bench_scale.py) the fit's four solves on two threads took 485 s together.
+Both steps are long sequential loops of small updates: they are compiled with numba (:func:`numba.njit`,
+cached on disk after the first call, ≈ 1.5 s) and release the GIL, so concurrent calls run in parallel.
+Measured on this 2-core machine (one thread) for the block Jacobi matrix of the half-plane at N = 24, 97
+blocks (n = 7081, b = m = 73), one solve, in one sitting: the reduction 5.3 s (6.8 s when every chasing
+rotation also rotated H), the QL step 1.9 s (LAPACK's MRRR, ``dstemr``, with its n × n eigenvectors
+(0.4 GB) and the product Hᵀ Z, which it replaced: 8.7 s); the dense ``scipy.linalg.eigh`` took 86 s and 0.8 GB.
+The fit's four solves (k and k − Δ blocks, two parities) on two threads: 14.4 s against 47.0 s.
 
 >>> rng = np.random.default_rng(1)
 >>> A = rng.standard_normal((30, 30)); A = A + A.T
@@ -43,13 +45,12 @@ True
 
 from __future__ import annotations
 
-import contextlib
 
 import numpy as np
-import scipy.linalg as sla
 from numba import njit
 
-__all__ = ["band_storage", "block_band_storage", "tridiagonalize", "tridiagonal_first_rows", "first_rows_eigh"]
+__all__ = ["band_storage", "block_band_storage", "tridiagonalize", "tridiagonal_first_rows", "first_rows_eigh",
+           "QL_MAX_SWEEPS"]
 
 
 def band_storage(T: np.ndarray, b: int) -> np.ndarray:
@@ -88,9 +89,9 @@ def block_band_storage(diag, sub) -> tuple[np.ndarray, int]:
 
 
 @njit(cache=True, nogil=True)
-def _rotate(a, n, W, p, c, s, H):    # pragma: no cover (compiled; exercised through tridiagonalize)
+def _rotate(a, n, W, p, c, s):    # pragma: no cover (compiled; exercised through tridiagonalize)
     # S ← G S Gᵀ for the rotation G = [[c, s], [−s, c]] in the plane (p, p + 1), on the lower band a[j, d] =
-    # S[j + d, j] of width W (band + 1 for the fill); and H ← G H.
+    # S[j + d, j] of width W (band + 1 for the fill).
     q = p + 1
     lo = max(0, q - W)
     for col in range(lo, p):                                     # S[p, col], S[q, col], col < p
@@ -110,6 +111,12 @@ def _rotate(a, n, W, p, c, s, H):    # pragma: no cover (compiled; exercised thr
         y = a[q, r - q]
         a[p, r - p] = c * x + s * y
         a[q, r - q] = -s * x + c * y
+
+
+@njit(cache=True, nogil=True)
+def _rotate_rows(H, p, c, s):    # pragma: no cover (compiled)
+    # H ← G H in the plane (p, p + 1): two contiguous rows
+    q = p + 1
     for k in range(H.shape[1]):
         x = H[p, k]
         y = H[q, k]
@@ -121,6 +128,11 @@ def _rotate(a, n, W, p, c, s, H):    # pragma: no cover (compiled; exercised thr
 def _reduce(a, b, H):    # pragma: no cover (compiled; exercised through tridiagonalize)
     n = a.shape[0]
     W = b + 1
+    # Rows of H below ``top`` are still zero: H starts as E_m, and a rotation in the plane (p, p + 1) only mixes
+    # rows p and p + 1. Only the rotation that annihilates an entry of column j works on rows ≤ j + b; the ones
+    # that chase its bulge lie below every row filled so far, so they would rotate zeros and are skipped there
+    # (exactly: the result is bitwise the same). That removes the O(n² m) of tracking, leaving O(n b m).
+    top = H.shape[1] - 1
     for j in range(n - 2):
         for i in range(min(j + b, n - 1), j + 1, -1):
             # annihilate S[i, j] in the plane (i − 1, i), then chase the fill S[p + W, p] down by W rows
@@ -131,12 +143,74 @@ def _reduce(a, b, H):    # pragma: no cover (compiled; exercised through tridiag
                     break
                 x = a[col, row - 1 - col]
                 r = np.hypot(x, y)
-                _rotate(a, n, W, row - 1, x / r, y / r, H)
+                c, s = x / r, y / r
+                _rotate(a, n, W, row - 1, c, s)
+                if row - 1 <= top:
+                    _rotate_rows(H, row - 1, c, s)
+                    top = max(top, row)
                 a[col, row - col] = 0.0
                 col = row - 1
                 row = col + W
                 if row >= n:
                     break
+
+
+@njit(cache=True, nogil=True)
+def _implicit_ql(d, e, X, max_sweeps):    # pragma: no cover (compiled; exercised through tridiagonal_first_rows)
+    # Implicit QL with Wilkinson's shift on the tridiagonal (d, e): d ← eigenvalues, and X ← Zᵀ X for its
+    # orthonormal eigenvectors Z by applying every plane rotation to two contiguous rows of X (EISPACK tql2,
+    # Bowdler, Martin, Reinsch & Wilkinson 1968). ``e`` has n entries, e[i] = S[i + 1, i] and e[n − 1] = 0;
+    # it is overwritten. Returns False if an eigenvalue needs more than ``max_sweeps`` sweeps.
+    n = d.shape[0]
+    eps = 2.220446049250313e-16
+    for l in range(n):
+        sweeps = 0
+        while True:
+            m = l
+            while m < n - 1 and abs(e[m]) > eps * (abs(d[m]) + abs(d[m + 1])):
+                m += 1
+            if m == l:
+                break                                            # d[l] has converged
+            sweeps += 1
+            if sweeps > max_sweeps:
+                return False
+            g = (d[l + 1] - d[l]) / (2.0 * e[l])
+            r = np.hypot(g, 1.0)
+            g = d[m] - d[l] + e[l] / (g + (r if g >= 0.0 else -r))
+            s, c, p = 1.0, 1.0, 0.0
+            i = m - 1
+            restart = False
+            while i >= l:
+                f = s * e[i]
+                bb = c * e[i]
+                r = np.hypot(f, g)
+                e[i + 1] = r
+                if r == 0.0:                                     # an exact split: deflate and sweep again
+                    d[i + 1] -= p
+                    e[m] = 0.0
+                    restart = True
+                    break
+                s, c = f / r, g / r
+                g = d[i + 1] - p
+                r = (d[i] - g) * s + 2.0 * c * bb
+                p = s * r
+                d[i + 1] = g + p
+                g = c * r - bb
+                for k in range(X.shape[1]):
+                    x = X[i + 1, k]
+                    X[i + 1, k] = s * X[i, k] + c * x
+                    X[i, k] = c * X[i, k] - s * x
+                i -= 1
+            if restart:
+                continue
+            d[l] -= p
+            e[l] = g
+            e[m] = 0.0
+    return True
+
+
+#: Sweeps of implicit QL allowed per eigenvalue (LAPACK's dsteqr allows 30 on average; 2–3 are typical).
+QL_MAX_SWEEPS = 50
 
 
 def tridiagonalize(a: np.ndarray, b: int, m: int):
@@ -159,23 +233,39 @@ def tridiagonalize(a: np.ndarray, b: int, m: int):
 
 
 def tridiagonal_first_rows(d: np.ndarray, e: np.ndarray, H: np.ndarray):
-    """Eigenvalues θ (ascending) of the tridiagonal S (diagonal ``d``, off-diagonal ``e``) and Hᵀ Z, Z its
-    orthonormal eigenvectors (MRRR, ``dstemr``). Its largest array is Z (n × n)."""
-    if d.size == 1:
-        return d.copy(), H.T.copy()
-    theta, Z = sla.eigh_tridiagonal(d, e, lapack_driver="stemr", check_finite=False)
-    return theta, H.T @ Z
+    """Eigenvalues θ (ascending) of the symmetric tridiagonal S (diagonal ``d`` (n,), off-diagonal ``e`` (n − 1,))
+    and Hᵀ Z (m, n), Z its orthonormal eigenvectors, for H (n, m): by implicit QL with the rotations applied to
+    H's rows (:func:`_implicit_ql`), ≈ 6 n² m flops, no n × n array; the arguments are not modified.
+
+    Raises :class:`RuntimeError` if QL does not converge (:data:`QL_MAX_SWEEPS` sweeps for one eigenvalue).
+
+    >>> d, e = np.array([2.0, 2.0, 2.0]), np.array([-1.0, -1.0])
+    >>> theta, U = tridiagonal_first_rows(d, e, np.eye(3)[:, :1])
+    >>> np.round(theta, 12).tolist(), np.round(U ** 2, 12).tolist()      # 2 − √2, 2, 2 + √2; weights ¼, ½, ¼
+    ([0.585786437627, 2.0, 3.414213562373], [[0.25, 0.5, 0.25]])
+    """
+    d = np.array(d, dtype=np.float64)
+    n = d.size
+    if np.shape(e) != (max(n - 1, 0),) or H.ndim != 2 or H.shape[0] != n:
+        raise ValueError(f"expected e of shape ({n - 1},) and H of shape ({n}, m), got {np.shape(e)} and {H.shape}")
+    X = np.array(H, dtype=np.float64, order="C")
+    if n > 1:
+        ee = np.zeros(n)
+        ee[: n - 1] = e
+        if not _implicit_ql(d, ee, X, QL_MAX_SWEEPS):
+            raise RuntimeError(f"implicit QL did not converge within {QL_MAX_SWEEPS} sweeps for one eigenvalue "
+                               f"of a tridiagonal matrix of order {n}")
+    order = np.argsort(d, kind="stable")
+    return d[order], X[order].T.copy()
 
 
-def first_rows_eigh(a: np.ndarray, m: int, b: int | None = None, lock=None):
+def first_rows_eigh(a: np.ndarray, m: int, b: int | None = None):
     """Eigenvalues θ (n,), ascending, and the first ``m`` rows U (m, n) of the orthonormal eigenvectors of the
     symmetric banded matrix in ``a`` (:func:`band_storage`; ``b`` defaults to ``a.shape[1] − 2``).
 
-    ``lock``: a :class:`threading.Lock` shared by threads that call this concurrently. The band reduction
-    runs without the GIL and in parallel; the tridiagonal step (which holds the GIL and an n × n array)
-    runs under the lock, one at a time, so that concurrent calls hold at most one n × n array.
+    Both steps are compiled without the GIL and hold no array larger than the band and n × m, so concurrent
+    calls on several threads run in parallel.
     """
     b = a.shape[1] - 2 if b is None else int(b)
     d, e, H = tridiagonalize(a, b, m)
-    with lock or contextlib.nullcontext():
-        return tridiagonal_first_rows(d, e, H)
+    return tridiagonal_first_rows(d, e, H)

@@ -148,7 +148,6 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import threading
 import time as _time
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
@@ -437,13 +436,13 @@ def _prefix(c: LanczosCoefficients, k: int) -> LanczosCoefficients:
 # The cheap part: Gauss quadrature from the recurrence, and the modal series
 # ---------------------------------------------------------------------------------------------
 
-def _parity_quadrature(c: LanczosCoefficients, k: int, lock=None):
+def _parity_quadrature(c: LanczosCoefficients, k: int):
     """(poles, U): Ritz values of the k-block Jacobi matrix T_k and the first block rows of its eigenvectors
     (b, Σ b_j), by band reduction with the first block rows tracked (:mod:`hexbem.bandeig`, O((k b)² b))."""
     if k > c.blocks:
         raise ValueError(f"{k} blocks requested, {c.blocks} computed")
     band, width = bandeig.block_band_storage(c.diag[:k], c.sub[: k - 1])
-    return bandeig.first_rows_eigh(band, c.diag[0].shape[0], width, lock=lock)
+    return bandeig.first_rows_eigh(band, c.diag[0].shape[0], width)
 
 
 def gauss_quadrature(coefficients, k: int):
@@ -753,11 +752,10 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
         a = _time.perf_counter()
         jobs = [(kk, i) for kk in todo for i in range(len(coeffs))]
         done = {}
-        # The band reductions release the GIL (hexbem.bandeig): the eigen-solves of the two parities (and of
-        # the k and k − Δ quadratures) run on two threads. Progress is reported from this thread only.
-        lock = threading.Lock()
+        # The eigen-solves release the GIL (hexbem.bandeig): those of the two parities (and of the k and
+        # k − Δ quadratures) run on two threads. Progress is reported from this thread only.
         with ThreadPoolExecutor(max_workers=max(1, min(2, len(jobs)))) as pool:
-            futures = {pool.submit(_parity_quadrature, coeffs[i], kk, lock): (kk, i) for kk, i in jobs}
+            futures = {pool.submit(_parity_quadrature, coeffs[i], kk): (kk, i) for kk, i in jobs}
             try:
                 for f in as_completed(futures):
                     done[futures[f]] = f.result()

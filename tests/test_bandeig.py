@@ -8,7 +8,6 @@ identity). Tolerance 1e-12 of the largest entry: both algorithms are backward st
 rounding times a modest n (measured 1e-14 for n ≤ 7081).
 """
 
-import threading
 
 import numpy as np
 import pytest
@@ -73,7 +72,7 @@ def test_block_band_storage_and_the_lanczos_jacobi_matrix():
     assert b == c.diag[0].shape[0]                     # B_j upper triangular: the band is one block wide
     assert np.array_equal(a, bandeig.band_storage(T, b))
     m = c.diag[0].shape[0]
-    theta, U = bandeig.first_rows_eigh(a, m, lock=threading.Lock())
+    theta, U = bandeig.first_rows_eigh(a, m)
     _quadrature_agree(theta, U, T, m)
 
 
@@ -82,3 +81,56 @@ def test_bad_storage_is_refused():
         bandeig.tridiagonalize(np.zeros((5, 3)), 3, 1)
     with pytest.raises(ValueError, match="tracked rows"):
         bandeig.tridiagonalize(np.zeros((5, 5)), 3, 6)
+
+
+def _tridiagonal_cases():
+    rng = np.random.default_rng(7)
+    n = 200
+    yield "random", rng.standard_normal(n), rng.standard_normal(n - 1)
+    # graded over 30 decades (QL's convergence test is relative to the neighbouring diagonal)
+    g = 10.0 ** np.linspace(0, -30, n)
+    yield "graded", g * rng.standard_normal(n), np.sqrt(g[:-1] * g[1:]) * rng.standard_normal(n - 1)
+    # exact zeros: the matrix splits into independent blocks
+    e = rng.standard_normal(n - 1)
+    e[::17] = 0.0
+    yield "split", rng.standard_normal(n), e
+    # Wilkinson's W21+: pairs of eigenvalues equal to ~1e-14 and more
+    yield "wilkinson", np.abs(np.arange(-10, 11)).astype(float), np.ones(20)
+    yield "constant", np.full(50, 2.0), np.full(49, -1.0)          # the discrete Laplacian: known spectrum
+    yield "order 2", np.array([1.0, 3.0]), np.array([0.5])
+
+
+@pytest.mark.parametrize("name, d, e", list(_tridiagonal_cases()), ids=lambda v: v if isinstance(v, str) else "")
+def test_implicit_ql_first_rows_against_dense(name, d, e):
+    """QL with tracked rows against numpy's dense eigh of the tridiagonal (Householder + D&C): eigenvalues
+    to 1e-13 of the spectral radius, and the quadrature Σ u_i u_iᵀ f(θ_i) of a dense H (n × 3) to 1e-12 of
+    its largest entry (rounding times a modest n: both are backward stable)."""
+    n = d.size
+    T = np.diag(d) + np.diag(e, -1) + np.diag(e, 1)
+    rng = np.random.default_rng(n)
+    H, _ = np.linalg.qr(rng.standard_normal((n, min(3, n))))
+    d0, e0, H0 = d.copy(), e.copy(), H.copy()
+    theta, U = bandeig.tridiagonal_first_rows(d, e, H)
+    assert np.array_equal(d, d0) and np.array_equal(e, e0) and np.array_equal(H, H0)     # inputs kept
+    w, Z = np.linalg.eigh(T)
+    scale = max(np.abs(w).max(), np.abs(e).max(initial=0.0))
+    assert np.all(np.diff(theta) >= 0)
+    assert np.abs(theta - w).max() <= 1e-13 * scale
+    U0 = H.T @ Z
+    for z in (1j * scale, -2 * scale - 1, scale * (0.3 + 0.2j)):
+        R, R0 = (U / (theta - z)) @ U.T, (U0 / (w - z)) @ U0.T
+        assert np.abs(R - R0).max() <= 1e-12 * np.abs(R0).max()
+    assert np.abs(U @ U.T - np.eye(H.shape[1])).max() <= 1e-13
+    if name == "constant":                    # 2 − 2 cos(jπ/(n + 1)), first-row weights 2/(n+1) sin²(jπ/(n+1))
+        j = np.arange(1, n + 1)
+        assert np.abs(theta - (2 - 2 * np.cos(j * np.pi / (n + 1)))).max() <= 1e-13
+        theta1, U1 = bandeig.tridiagonal_first_rows(d, e, np.eye(n)[:, :1])
+        assert np.abs(U1[0] ** 2 - 2 / (n + 1) * np.sin(j * np.pi / (n + 1)) ** 2).max() <= 1e-14
+
+
+def test_implicit_ql_refuses_bad_shapes_and_reports_non_convergence(monkeypatch):
+    with pytest.raises(ValueError, match=r"expected e of shape \(4,\)"):
+        bandeig.tridiagonal_first_rows(np.ones(5), np.ones(5), np.eye(5))
+    monkeypatch.setattr(bandeig, "QL_MAX_SWEEPS", 0)
+    with pytest.raises(RuntimeError, match="did not converge within 0 sweeps"):
+        bandeig.tridiagonal_first_rows(np.ones(5), np.ones(4), np.eye(5))

@@ -52,8 +52,9 @@ def test_sum_rule_and_passivity(fit3):
     # half the half-plane's there); poles inside the spectrum's hull, 0 < λ ≤ 2.05·max(e/r).
     minv = inverse_far_mass(3, PROP)
     assert np.abs(minv / inverse_far_mass(3) - 1).max() >= 0.5 - 1e-12
-    # The sum rule holds to the orthogonality of the eigenvectors, which MRRR gives to O(n u) for the order n of
-    # each parity's Jacobi matrix (LAPACK dstemr): here P/2 = 269, 6e-14 (measured 7e-15 and 1.1e-14 for two
+    # The sum rule holds to the orthogonality of the eigenvectors' first rows, which products of plane rotations
+    # (band reduction and implicit QL, hexbem.bandeig) keep to O(n u) for the order n of each parity's Jacobi
+    # matrix: here P/2 = 269, 6e-14 (measured 7.4e-16; with MRRR, which this replaced, 7e-15 and 1.1e-14 for two
     # Lanczos matrices of this medium that differ by rounding; an error in the rule would be O(1e-3)).
     S = fit3.vectors @ fit3.vectors.T
     assert np.abs(S - np.diag(minv)).max() < fit3.n_poles / 2 * np.finfo(float).eps * minv.max()
