@@ -10,12 +10,13 @@ weights u_i u_iᵀ, u_i the first block row of eigenvector i.
 
 How
 ---
-1. *Band reduction with tracked rows* (:func:`tridiagonalize`): Givens rotations annihilate each column's
-   band entries from the bottom and chase the fill ("bulge") b + 1 rows down to the end (the algorithm of
-   LAPACK's ``dsbtrd``, Schwarz 1968), S = R T Rᵀ tridiagonal, R orthogonal. Instead of accumulating the n × n
-   matrix R, only H = R E_m (n × m) is updated, and only by the rotations that annihilate: those that chase a
-   bulge act on rows of H that are still zero (:func:`_reduce`). ≈ 6 n² b + 6 n b m flops, in place of the
-   O(n³) of a dense or banded eigensolver with eigenvectors.
+1. *Band reduction with tracked rows* (:func:`tridiagonalize`): Householder reflectors annihilate each column
+   below its first sub-diagonal and chase the bulge they create b rows at a time to the end of the matrix
+   (Lang 1993; the band-to-tridiagonal stage of SBR, Bischof, Lang & Sun 2000): S = R T Rᵀ tridiagonal, R
+   orthogonal. Instead of accumulating the n × n matrix R, only H = R E_m (n × m) is updated, and only by the
+   reflectors that annihilate a column: those that chase a bulge act on rows of H that are still zero.
+   ≈ 6 n² b + 4 n b m flops, in place of the O(n³) of a dense or banded eigensolver with eigenvectors. Every
+   step is a rank-one update of a b × b block, stored by rows: vector operations on contiguous slices.
 2. *Tridiagonal eigenproblem with tracked rows* (:func:`tridiagonal_first_rows`): implicit QL (EISPACK's tql2)
    on S = Z diag(θ) Zᵀ, each of its plane rotations applied to two rows of H, which becomes Zᵀ H = Uᵀ:
    ≈ 6 n² m flops and no n × n array (Golub & Welsch's scheme for Gauss weights, with m rows in place of one).
@@ -25,12 +26,19 @@ agree with a dense ``eigh`` to rounding (tests/test_bandeig.py: 1e-12 of the lar
 Σ_i u_i u_iᵀ = Hᵀ H = I_m to rounding (H has orthonormal columns).
 
 Both steps are long sequential loops of small updates: they are compiled with numba (:func:`numba.njit`,
-cached on disk after the first call, ≈ 1.5 s) and release the GIL, so concurrent calls run in parallel.
-Measured on this 2-core machine (one thread) for the block Jacobi matrix of the half-plane at N = 24, 97
-blocks (n = 7081, b = m = 73), one solve, in one sitting: the reduction 5.3 s (6.8 s when every chasing
-rotation also rotated H), the QL step 1.9 s (LAPACK's MRRR, ``dstemr``, with its n × n eigenvectors
-(0.4 GB) and the product Hᵀ Z, which it replaced: 8.7 s); the dense ``scipy.linalg.eigh`` took 86 s and 0.8 GB.
-The fit's four solves (k and k − Δ blocks, two parities) on two threads: 14.4 s against 47.0 s.
+cached on disk after the first call, ≈ 3 s) and release the GIL, so concurrent calls run in parallel.
+Measured on this 2-core machine (one thread) for the block Jacobi matrix of the half-plane with 97 blocks,
+one solve, each pair in one sitting:
+
+=====  ======  ===  ==============================  ================================  ============
+N      n       b    reduction: Householder / Givens  tridiagonal: QL / MRRR + Hᵀ Z    dense eigh
+=====  ======  ===  ==============================  ================================  ============
+24     7081    73   1.8 / 4.0 s                      1.7 / 8.7 s                       86 s, 0.8 GB
+48     14065   145  23–27 / 72 s                     19–22 s / —                       —
+=====  ======  ===  ==============================  ================================  ============
+
+(Givens: the same chase by plane rotations, LAPACK ``dsbtrd``'s scheme, which this replaced; its update of a
+column of the band is a strided loop. MRRR, ``dstemr``, needs the n × n eigenvectors: 0.4 GB at N = 24.)
 
 >>> rng = np.random.default_rng(1)
 >>> A = rng.standard_normal((30, 30)); A = A + A.T
@@ -54,11 +62,11 @@ __all__ = ["band_storage", "block_band_storage", "tridiagonalize", "tridiagonal_
 
 
 def band_storage(T: np.ndarray, b: int) -> np.ndarray:
-    """The lower band of the symmetric (n, n) ``T`` in the layout of :func:`tridiagonalize`: (n, b + 2),
-    ``a[j, d] = T[j + d, j]`` for d ≤ b, and a last zero column that holds the fill during the reduction."""
+    """The lower band of the symmetric (n, n) ``T`` in the layout of :func:`tridiagonalize`: (n, b + 1),
+    ``a[j, d] = T[j + d, j]`` for d ≤ b (LAPACK's lower band storage, transposed)."""
     T = np.asarray(T, dtype=float)
     n = T.shape[0]
-    a = np.zeros((n, b + 2))
+    a = np.zeros((n, b + 1))
     for d in range(min(b, n - 1) + 1):
         a[: n - d, d] = np.diagonal(T, -d)
     return a
@@ -83,81 +91,160 @@ def block_band_storage(diag, sub) -> tuple[np.ndarray, int]:
     rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
     nz = vals != 0.0
     b = int((rows - cols)[nz].max()) if nz.any() else 0
-    a = np.zeros((int(at[-1]), b + 2))
+    a = np.zeros((int(at[-1]), b + 1))
     a[cols[nz], (rows - cols)[nz]] = vals[nz]
     return a, b
 
 
-@njit(cache=True, nogil=True)
-def _rotate(a, n, W, p, c, s):    # pragma: no cover (compiled; exercised through tridiagonalize)
-    # S ← G S Gᵀ for the rotation G = [[c, s], [−s, c]] in the plane (p, p + 1), on the lower band a[j, d] =
-    # S[j + d, j] of width W (band + 1 for the fill).
-    q = p + 1
-    lo = max(0, q - W)
-    for col in range(lo, p):                                     # S[p, col], S[q, col], col < p
-        x = a[col, p - col]
-        y = a[col, q - col]
-        a[col, p - col] = c * x + s * y
-        a[col, q - col] = -s * x + c * y
-    app = a[p, 0]
-    aqp = a[p, 1]
-    aqq = a[q, 0]
-    a[p, 0] = c * c * app + 2.0 * c * s * aqp + s * s * aqq
-    a[q, 0] = s * s * app - 2.0 * c * s * aqp + c * c * aqq
-    a[p, 1] = (c * c - s * s) * aqp + c * s * (aqq - app)
-    # S[r, p], S[r, q] for q < r ≤ p + W (S[p + W, p]: the fill): contiguous in rows p and q. Taken as two
-    # slices, which numba knows not to overlap, so the loop is vectorised (5× faster than indexing a twice).
-    hi = min(n - 1, p + W)
-    u = a[p, 2:hi - p + 1]
-    v = a[q, 1:hi - q + 1]
-    for t in range(u.size):
-        x = u[t]
-        y = v[t]
-        u[t] = c * x + s * y
-        v[t] = -s * x + c * y
+# The kernels below work on the lower band stored by rows, L[r, D + c − r] = S[r, c] for r − D ≤ c ≤ r, with
+# D = 2b − 1: wide enough for the bulges. A block of S (rows r0 …, columns c0 … c0 + w) is then, row by row,
+# a contiguous slice, and every inner loop is a vector operation on one or two slices. Reassociation and
+# contraction (FMA) are allowed so that the dot products vectorise: that changes rounding only, and both the
+# reduction and its tests are backward-stable to rounding.
+_FAST = {"reassoc", "contract", "nsz"}
 
 
-@njit(cache=True, nogil=True)
-def _rotate_rows(H, p, c, s):    # pragma: no cover (compiled)
-    # H ← G H in the plane (p, p + 1): two contiguous rows, as slices (vectorised, see _rotate)
-    u = H[p]
-    v = H[p + 1]
-    for k in range(u.size):
-        x = u[k]
-        y = v[k]
-        u[k] = c * x + s * y
-        v[k] = -s * x + c * y
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _householder(x):    # pragma: no cover (compiled; exercised through tridiagonalize)
+    # (τ, β) with (I − τ v vᵀ) x = β e_1 and v[0] = 1; x is overwritten by v (LAPACK dlarfg's choice of sign).
+    sigma = 0.0
+    for i in range(1, x.size):
+        sigma += x[i] * x[i]
+    x0 = x[0]
+    if sigma == 0.0:
+        x[0] = 1.0
+        return 0.0, x0
+    beta = -np.copysign(np.sqrt(x0 * x0 + sigma), x0)
+    tau = (beta - x0) / beta
+    scale = 1.0 / (x0 - beta)
+    for i in range(1, x.size):
+        x[i] *= scale
+    x[0] = 1.0
+    return tau, beta
 
 
-@njit(cache=True, nogil=True)
-def _reduce(a, b, H):    # pragma: no cover (compiled; exercised through tridiagonalize)
-    n = a.shape[0]
-    W = b + 1
-    # Rows of H below ``top`` are still zero: H starts as E_m, and a rotation in the plane (p, p + 1) only mixes
-    # rows p and p + 1. Only the rotation that annihilates an entry of column j works on rows ≤ j + b; the ones
-    # that chase its bulge lie below every row filled so far, so they would rotate zeros and are skipped there
-    # (exactly: the result is bitwise the same). That removes the O(n² m) of tracking, leaving O(n b m).
-    top = H.shape[1] - 1
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _left(L, D, r0, c0, w, v, tau, work):    # pragma: no cover (compiled)
+    # S[r0 : r0 + len(v), c0 : c0 + w] ← (I − τ v vᵀ) · that block
+    acc = work[:w]
+    acc[:] = 0.0
+    for i in range(v.size):
+        row = L[r0 + i, D + c0 - r0 - i: D + c0 - r0 - i + w]
+        vi = v[i]
+        for c in range(w):
+            acc[c] += vi * row[c]
+    for i in range(v.size):
+        row = L[r0 + i, D + c0 - r0 - i: D + c0 - r0 - i + w]
+        ti = tau * v[i]
+        for c in range(w):
+            row[c] -= ti * acc[c]
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _right(L, D, r0, r1, c0, v, tau):    # pragma: no cover (compiled)
+    # S[r0 : r1, c0 : c0 + len(v)] ← that block · (I − τ v vᵀ)
+    for r in range(r0, r1):
+        row = L[r, D + c0 - r: D + c0 - r + v.size]
+        acc = 0.0
+        for c in range(v.size):
+            acc += row[c] * v[c]
+        acc *= tau
+        for c in range(v.size):
+            row[c] -= acc * v[c]
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _two_sided(L, D, s, v, tau, p):    # pragma: no cover (compiled)
+    # The symmetric diagonal block A = S[s : s + len(v)] (its lower triangle) ← (I − τ v vᵀ) A (I − τ v vᵀ),
+    # as A − v wᵀ − w vᵀ with w = τ A v − (τ² vᵀ A v / 2) v (LAPACK dsytrd's update).
+    nb = v.size
+    q = p[:nb]
+    q[:] = 0.0
+    for i in range(nb):                                          # q = A v from the lower triangle, by rows
+        row = L[s + i, D - i: D + 1]
+        vi = v[i]
+        acc = 0.0
+        for c in range(i):
+            acc += row[c] * v[c]
+            q[c] += row[c] * vi
+        q[i] += acc + row[i] * vi
+    k = 0.0
+    for i in range(nb):
+        q[i] *= tau
+        k += q[i] * v[i]
+    k *= 0.5 * tau
+    for i in range(nb):
+        q[i] -= k * v[i]
+    for i in range(nb):
+        row = L[s + i, D - i: D + 1]
+        vi = v[i]
+        qi = q[i]
+        for c in range(i + 1):
+            row[c] -= vi * q[c] + qi * v[c]
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _left_dense(H, r0, v, tau, work):    # pragma: no cover (compiled)
+    # H[r0 : r0 + len(v)] ← (I − τ v vᵀ) · those rows, for a dense H
+    acc = work[:H.shape[1]]
+    acc[:] = 0.0
+    for i in range(v.size):
+        row = H[r0 + i]
+        vi = v[i]
+        for c in range(acc.size):
+            acc[c] += vi * row[c]
+    for i in range(v.size):
+        row = H[r0 + i]
+        ti = tau * v[i]
+        for c in range(acc.size):
+            row[c] -= ti * acc[c]
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _column_reflector(L, D, r0, r1, c, v):    # pragma: no cover (compiled)
+    # The reflector that annihilates S[r0 + 1 : r1, c] into S[r0, c] = β; v[: r1 − r0] ← its vector. Returns τ.
+    for i in range(r1 - r0):
+        v[i] = L[r0 + i, D + c - r0 - i]
+    tau, beta = _householder(v[:r1 - r0])
+    L[r0, D + c - r0] = beta
+    for i in range(1, r1 - r0):
+        L[r0 + i, D + c - r0 - i] = 0.0
+    return tau
+
+
+@njit(cache=True, nogil=True, fastmath=_FAST)
+def _reduce(L, b, D, H):    # pragma: no cover (compiled; exercised through tridiagonalize)
+    # Householder band reduction with bulge chasing (Lang 1993; the band-to-tridiagonal stage of SBR, Bischof,
+    # Lang & Sun 2000). Sweep j: a reflector on rows j + 1 … j + b annihilates column j below its first
+    # sub-diagonal; applied two-sidedly to the diagonal block and from the right to the b rows below, it makes a
+    # full b × b bulge there. The next reflector annihilates only the bulge's first column and moves it b rows
+    # down, to the end of the matrix. The rest of each bulge is left for the next sweep, whose blocks lie one row
+    # lower and take it as their first column: so every sweep chases to the end, even where its own column
+    # needed no reflector. The band never exceeds 2b − 1 = D.
+    n = L.shape[0]
+    top = H.shape[1] - 1                                         # rows of H below it are zero (see tridiagonalize)
+    v = np.empty(b)
+    work = np.empty(max(b, H.shape[1]))
+    p = np.empty(b)
     for j in range(n - 2):
-        for i in range(min(j + b, n - 1), j + 1, -1):
-            # annihilate S[i, j] in the plane (i − 1, i), then chase the fill S[p + W, p] down by W rows
-            col, row = j, i
-            while True:
-                y = a[col, row - col]
-                if y == 0.0:
-                    break
-                x = a[col, row - 1 - col]
-                r = np.hypot(x, y)
-                c, s = x / r, y / r
-                _rotate(a, n, W, row - 1, c, s)
-                if row - 1 <= top:
-                    _rotate_rows(H, row - 1, c, s)
-                    top = max(top, row)
-                a[col, row - col] = 0.0
-                col = row - 1
-                row = col + W
-                if row >= n:
-                    break
+        nb = min(b, n - 1 - j)
+        tau = _column_reflector(L, D, j + 1, j + 1 + nb, j, v)
+        s = j + 1
+        while True:
+            if tau != 0.0:
+                vs = v[:nb]
+                if s <= top:
+                    _left_dense(H, s, vs, tau, work)
+                    top = max(top, s + nb - 1)
+                _two_sided(L, D, s, vs, tau, p)
+                _right(L, D, s + nb, min(n, s + nb + b), s, vs, tau)
+            r0, r1 = s + nb, min(n, s + nb + b)
+            if r1 - r0 < 2:
+                break
+            tau = _column_reflector(L, D, r0, r1, s, v)
+            if tau != 0.0:
+                _left(L, D, r0, s + 1, nb - 1, v[:r1 - r0], tau, work)
+            s, nb = r0, r1 - r0
 
 
 @njit(cache=True, nogil=True)
@@ -225,18 +312,28 @@ def tridiagonalize(a: np.ndarray, b: int, m: int):
 
     Returns ``(d, e, H)``: the diagonal (n,) and off-diagonal (n − 1,) of S = R T Rᵀ and H = R E_m (n, m),
     the first m columns of R (so Hᵀ = E_mᵀ Rᵀ). ``a`` is not modified.
+
+    H starts as E_m and a reflector mixes only the rows it spans: those of the reflector that annihilates a
+    column j (rows j + 1 … j + b) meet rows filled before, those that chase a bulge lie below every filled row
+    and are skipped on H (exactly). So tracking H costs O(n b m), not O(n² m).
     """
-    a = np.array(a, dtype=np.float64, order="C")
+    a = np.asarray(a, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != b + 1:
+        raise ValueError(f"band storage must have shape (n, b + 1) = (n, {b + 1}), got {a.shape}")
     n = a.shape[0]
-    if a.ndim != 2 or a.shape[1] != b + 2:
-        raise ValueError(f"band storage must have shape (n, b + 2) = (n, {b + 2}), got {a.shape}")
     if not 1 <= m <= n:
         raise ValueError(f"m (tracked rows) must be in [1, {n}], got {m}")
     H = np.zeros((n, m))
     H[np.arange(m), np.arange(m)] = 1.0
-    if b > 1 and n > 2:
-        _reduce(a, b, H)
-    return a[:, 0].copy(), a[: n - 1, 1].copy(), H
+    if b < 2 or n < 3:                                           # already tridiagonal
+        e = a[: n - 1, 1].copy() if b >= 1 else np.zeros(max(n - 1, 0))
+        return a[:, 0].copy(), e, H
+    D = 2 * b - 1
+    L = np.zeros((n, D + 1))                                     # L[r, D − d] = S[r, r − d]
+    for d in range(b + 1):
+        L[d:, D - d] = a[: n - d, d]
+    _reduce(L, b, D, H)
+    return L[:, D].copy(), L[1:, D - 1].copy(), H
 
 
 def tridiagonal_first_rows(d: np.ndarray, e: np.ndarray, H: np.ndarray):
@@ -268,11 +365,11 @@ def tridiagonal_first_rows(d: np.ndarray, e: np.ndarray, H: np.ndarray):
 
 def first_rows_eigh(a: np.ndarray, m: int, b: int | None = None):
     """Eigenvalues θ (n,), ascending, and the first ``m`` rows U (m, n) of the orthonormal eigenvectors of the
-    symmetric banded matrix in ``a`` (:func:`band_storage`; ``b`` defaults to ``a.shape[1] − 2``).
+    symmetric banded matrix in ``a`` (:func:`band_storage`; ``b`` defaults to ``a.shape[1] − 1``).
 
     Both steps are compiled without the GIL and hold no array larger than the band and n × m, so concurrent
     calls on several threads run in parallel.
     """
-    b = a.shape[1] - 2 if b is None else int(b)
+    b = a.shape[1] - 1 if b is None else int(b)
     d, e, H = tridiagonalize(a, b, m)
     return tridiagonal_first_rows(d, e, H)

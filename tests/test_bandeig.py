@@ -77,10 +77,10 @@ def test_block_band_storage_and_the_lanczos_jacobi_matrix():
 
 
 def test_bad_storage_is_refused():
-    with pytest.raises(ValueError, match=r"shape \(n, b \+ 2\)"):
+    with pytest.raises(ValueError, match=r"shape \(n, b \+ 1\)"):
         bandeig.tridiagonalize(np.zeros((5, 3)), 3, 1)
     with pytest.raises(ValueError, match="tracked rows"):
-        bandeig.tridiagonalize(np.zeros((5, 5)), 3, 6)
+        bandeig.tridiagonalize(np.zeros((5, 4)), 3, 6)
 
 
 def _tridiagonal_cases():
