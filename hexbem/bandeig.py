@@ -248,13 +248,58 @@ def _reduce(L, b, D, H):    # pragma: no cover (compiled; exercised through trid
 
 
 @njit(cache=True, nogil=True)
-def _implicit_ql(d, e, X, max_sweeps):    # pragma: no cover (compiled; exercised through tridiagonal_first_rows)
+def _apply_sweeps(X, C, S, lo, hi, count):    # pragma: no cover (compiled; exercised through tridiagonal_first_rows)
+    # Apply ``count`` recorded QL sweeps to the rows of X: sweep k rotates the planes (i, i + 1) for i from hi[k]
+    # down to lo[k], with cosines C[k, i] and sines S[k, i]. In a wavefront: at front f sweep k takes its plane
+    # f + 2k. Sweep k + 1's plane i only needs sweep k's planes i + 1, i and i − 1 done (the others touch other
+    # rows and commute exactly), which lie on earlier fronts; the planes of one front are two apart. So the
+    # result is bitwise that of applying the sweeps one after the other, while each row of X, once loaded, takes
+    # the rotations of every sweep in the batch (Van Zee, van de Geijn & Quintana-Ortí 2011): one pass over X
+    # per batch in place of one per sweep, which made the unbatched loop memory-bound.
+    if count == 0:
+        return
+    top = hi[:count].max()
+    bottom = lo[:count].min()
+    for f in range(top, bottom - 2 * (count - 1) - 1, -1):
+        for k in range(count):
+            i = f + 2 * k
+            if i < lo[k] or i > hi[k]:
+                continue
+            c = C[k, i]
+            s = S[k, i]
+            xi = X[i]                                            # two rows as slices: vectorised
+            xj = X[i + 1]
+            for t in range(xi.size):
+                x = xj[t]
+                xj[t] = s * xi[t] + c * x
+                xi[t] = c * xi[t] - s * x
+
+
+@njit(cache=True, nogil=True)
+def _norm2(x, y):    # pragma: no cover (compiled)
+    # √(x² + y²): directly where the squares can neither overflow nor underflow (libm's hypot, which scales
+    # every call, took most of QL's scalar recurrence), by hypot elsewhere
+    h = x * x + y * y
+    if 1e-290 < h < 1e290:
+        return np.sqrt(h)
+    return np.hypot(x, y)
+
+
+@njit(cache=True, nogil=True)
+def _implicit_ql(d, e, X, max_sweeps, batch):    # pragma: no cover (compiled; exercised through tridiagonal_first_rows)
     # Implicit QL with Wilkinson's shift on the tridiagonal (d, e): d ← eigenvalues, and X ← Zᵀ X for its
     # orthonormal eigenvectors Z by applying every plane rotation to two contiguous rows of X (EISPACK tql2,
-    # Bowdler, Martin, Reinsch & Wilkinson 1968). ``e`` has n entries, e[i] = S[i + 1, i] and e[n − 1] = 0;
-    # it is overwritten. Returns False if an eigenvalue needs more than ``max_sweeps`` sweeps.
+    # Bowdler, Martin, Reinsch & Wilkinson 1968). The recurrence on (d, e) does not depend on X: its rotations
+    # are recorded, ``batch`` sweeps at a time, and applied together (:func:`_apply_sweeps`). ``e`` has n
+    # entries, e[i] = S[i + 1, i] and e[n − 1] = 0; it is overwritten. Returns False if an eigenvalue needs more
+    # than ``max_sweeps`` sweeps.
     n = d.shape[0]
     eps = 2.220446049250313e-16
+    C = np.empty((batch, n))
+    S = np.empty((batch, n))
+    lo = np.empty(batch, np.int64)
+    hi = np.empty(batch, np.int64)
+    count = 0
     for l in range(n):
         sweeps = 0
         while True:
@@ -275,7 +320,7 @@ def _implicit_ql(d, e, X, max_sweeps):    # pragma: no cover (compiled; exercise
             while i >= l:
                 f = s * e[i]
                 bb = c * e[i]
-                r = np.hypot(f, g)
+                r = _norm2(f, g)
                 e[i + 1] = r
                 if r == 0.0:                                     # an exact split: deflate and sweep again
                     d[i + 1] -= p
@@ -288,21 +333,27 @@ def _implicit_ql(d, e, X, max_sweeps):    # pragma: no cover (compiled; exercise
                 p = s * r
                 d[i + 1] = g + p
                 g = c * r - bb
-                xi = X[i]                                        # two rows as slices: vectorised
-                xj = X[i + 1]
-                for k in range(xi.size):
-                    x = xj[k]
-                    xj[k] = s * xi[k] + c * x
-                    xi[k] = c * xi[k] - s * x
+                C[count, i] = c
+                S[count, i] = s
                 i -= 1
+            lo[count] = i + 1                                    # planes m − 1 … i + 1 were rotated
+            hi[count] = m - 1
+            if lo[count] <= hi[count]:
+                count += 1
+                if count == batch:
+                    _apply_sweeps(X, C, S, lo, hi, count)
+                    count = 0
             if restart:
                 continue
             d[l] -= p
             e[l] = g
             e[m] = 0.0
+    _apply_sweeps(X, C, S, lo, hi, count)
     return True
 
 
+#: Sweeps of implicit QL recorded and applied to the tracked rows together (:func:`_apply_sweeps`).
+QL_BATCH = 32
 #: Sweeps of implicit QL allowed per eigenvalue (LAPACK's dsteqr allows 30 on average; 2–3 are typical).
 QL_MAX_SWEEPS = 50
 
@@ -356,7 +407,7 @@ def tridiagonal_first_rows(d: np.ndarray, e: np.ndarray, H: np.ndarray):
     if n > 1:
         ee = np.zeros(n)
         ee[: n - 1] = e
-        if not _implicit_ql(d, ee, X, QL_MAX_SWEEPS):
+        if not _implicit_ql(d, ee, X, QL_MAX_SWEEPS, QL_BATCH):
             raise RuntimeError(f"implicit QL did not converge within {QL_MAX_SWEEPS} sweeps for one eigenvalue "
                                f"of a tridiagonal matrix of order {n}")
     order = np.argsort(d, kind="stable")
