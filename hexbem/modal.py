@@ -148,15 +148,18 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import threading
 import time as _time
-from concurrent.futures import ThreadPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field, replace
+from functools import partial
 from pathlib import Path
 from typing import Callable, Mapping
 
 import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
+from threadpoolctl import threadpool_limits
 
 from . import __version__
 from . import bandeig
@@ -316,7 +319,7 @@ def _cholesky_qr2(W):
     return Q, R
 
 
-def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
+def _block_lanczos(A, levels_cum, Q0, k, on_block=None, stop=None):
     """k blocks of the block Lanczos recurrence of the symmetric sparse A from the orthonormal Q0.
 
     Vectors of block j are supported on the dofs within j hops of Γ (the first ``levels_cum[j]``
@@ -324,7 +327,8 @@ def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
     reorthogonalised once more against the two previous ones (local reorthogonalisation). A new block
     whose QR has a diagonal below :data:`DEFLATION_TOL` is re-factorised with column pivoting and its
     (numerically) dependent directions are dropped: the next blocks are smaller (deflation).
-    Returns ``(diag, sub, min_sub, deflated)``.
+    ``on_block(j)`` is called after block j (1-based); if the :class:`threading.Event` ``stop`` is set, the
+    recurrence gives up before the next block (:class:`_Stopped`). Returns ``(diag, sub, min_sub, deflated)``.
     """
     D, b = Q0.shape
     top = len(levels_cum) - 1
@@ -335,6 +339,8 @@ def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
     min_sub = np.inf
     deflated = 0
     for j in range(k):
+        if stop is not None and stop.is_set():
+            raise _Stopped
         c = levels_cum[min(j, top)]
         r = levels_cum[min(j + 1, top)]
         W = A[:r, :c] @ Q[:c]
@@ -345,8 +351,8 @@ def _block_lanczos(A, levels_cum, Q0, k, progress=None, offset=0, total=None):
         W -= Q[:r] @ (Q[:r].T @ W)
         W -= Qp[:r] @ (Qp[:r].T @ W)
         diag.append(Aj)
-        if progress is not None:
-            progress(offset + j + 1, total)
+        if on_block is not None:
+            on_block(j + 1)
         if j == k - 1:
             break
         Qn, R = _cholesky_qr2(W)
@@ -393,15 +399,66 @@ def _compute_lanczos(N: int, blocks: int, progress=None, medium=None):
     cum = np.searchsorted(levels[order], np.arange(levels.max() + 1), side="right")
     d = 1.0 / np.sqrt(m[order])
     A = (sp.diags(d) @ K.tocsr()[order][:, order] @ sp.diags(d)).tocsr()
-    out = []
-    for i, (parity, basis) in enumerate(zip(("symmetric", "antisymmetric"), parity_bases(N))):
-        Q0 = np.zeros((K.shape[0], basis.shape[1]))
-        Q0[:n] = basis
-        diag, sub, min_sub, deflated = _block_lanczos(A, cum, Q0, blocks, progress, i * blocks, 2 * blocks)
-        out.append((parity, diag, sub, basis, min_sub, deflated))
+    bases = parity_bases(N)
+    done = [0] * len(bases)
+    stop = threading.Event()
+
+    def recurrence(i):
+        Q0 = np.zeros((K.shape[0], bases[i].shape[1]))
+        Q0[:n] = bases[i]
+        return _block_lanczos(A, cum, Q0, blocks, on_block=lambda j: done.__setitem__(i, j), stop=stop)
+
+    reported = [0]
+
+    def poll():
+        if progress is not None and sum(done) > reported[0]:
+            reported[0] = sum(done)
+            progress(reported[0], len(bases) * blocks)
+
+    # The parities' recurrences are independent: one thread each, with one BLAS thread each. Their products
+    # are tall and skinny (~10⁵ × b by b × b); measured at N = 24, 101 blocks: 12 s on two threads so, 26 s one
+    # after the other with one BLAS thread, and 34 s one after the other with BLAS on both cores.
+    with threadpool_limits(limits=1, user_api="blas"):
+        out = _on_threads([partial(recurrence, i) for i in range(len(bases))], poll=poll, stop=stop)
+    poll()
     seconds = _time.perf_counter() - t0
     scale = np.sqrt(inverse_far_mass(N, medium))
-    return tuple(LanczosCoefficients(N, p, dg, sb, bs, scale, seconds, ms, df) for p, dg, sb, bs, ms, df in out)
+    return tuple(LanczosCoefficients(N, p, dg, sb, bs, scale, seconds, ms, df)
+                 for p, bs, (dg, sb, ms, df) in zip(("symmetric", "antisymmetric"), bases, out))
+
+
+class _Stopped(Exception):
+    """A recurrence or eigen-solve on a worker thread gave up because the calling thread stopped waiting."""
+
+
+def _on_threads(jobs, workers: int = 2, poll=None, on_done=None, stop=None):
+    """The results of the callables ``jobs`` (in their order), run on up to ``workers`` threads.
+
+    The calling thread waits, calling ``poll()`` about every 0.2 s and ``on_done()`` as each job finishes, so
+    that progress is reported from it only. If it is interrupted (Ctrl-C) or a job fails, the jobs not yet
+    started are cancelled and the :class:`threading.Event` ``stop`` is set for running jobs that check it;
+    the exception is raised at once, without waiting for them.
+    """
+    results = [None] * len(jobs)
+    pool = ThreadPoolExecutor(max_workers=max(1, min(workers, len(jobs))))
+    futures = {pool.submit(job): i for i, job in enumerate(jobs)}
+    try:
+        pending = set(futures)
+        while pending:
+            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            for f in finished:
+                results[futures[f]] = f.result()
+                if on_done is not None:
+                    on_done()
+            if poll is not None:
+                poll()
+    except BaseException:
+        if stop is not None:
+            stop.set()
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+    return results
 
 
 def lanczos_coefficients(N: int, blocks: int, progress: Callable[[int, int], None] | None = None,
@@ -751,20 +808,16 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
             coeffs = lanczos_coefficients(N, min(budget, max(todo) + BLOCK_DELTA), progress, medium)
         a = _time.perf_counter()
         jobs = [(kk, i) for kk in todo for i in range(len(coeffs))]
-        done = {}
+
+        def solved():
+            solves["done"] += 1
+            if progress is not None:
+                progress(solves["done"], max(solves["total"], solves["done"]), "eigen-solve")
+
         # The eigen-solves release the GIL (hexbem.bandeig): those of the two parities (and of the k and
-        # k − Δ quadratures) run on two threads. Progress is reported from this thread only.
-        with ThreadPoolExecutor(max_workers=max(1, min(2, len(jobs)))) as pool:
-            futures = {pool.submit(_parity_quadrature, coeffs[i], kk): (kk, i) for kk, i in jobs}
-            try:
-                for f in as_completed(futures):
-                    done[futures[f]] = f.result()
-                    solves["done"] += 1
-                    if progress is not None:
-                        progress(solves["done"], max(solves["total"], solves["done"]), "eigen-solve")
-            except BaseException:
-                pool.shutdown(wait=False, cancel_futures=True)
-                raise
+        # k − Δ quadratures) run on two threads.
+        results = _on_threads([partial(_parity_quadrature, coeffs[i], kk) for kk, i in jobs], on_done=solved)
+        done = dict(zip(jobs, results))
         for kk in todo:
             cache[kk] = tuple(done[(kk, i)] for i in range(len(coeffs)))
         timing["eigh"] += _time.perf_counter() - a
