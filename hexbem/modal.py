@@ -62,20 +62,22 @@ Neither estimate uses the direct kernel; tests/test_modal.py and validation/benc
 against it and against
 :func:`hexbem.boundary.compliance`.
 
-Costs and figures (this 2-core machine, BLAS on both cores)
------------------------------------------------------------
+Costs and figures (this 2-core machine)
+---------------------------------------
 The expensive part is split from the cheap one and cached: :func:`lanczos_coefficients` (sparse
-products on the patch; independent of ζ, t_window and tol; kept in memory per N) and
-:func:`gauss_quadrature`: per mirror parity, the eigenvalues and the first block row of the eigenvectors of
-T_k by band reduction with those rows tracked (:mod:`hexbem.bandeig`, O((k b)² b) for b = n/2, in place of
-the O((k b)³) of a dense ``eigh``, which also returned the k b − b rows that are not used). The mirror
-symmetry x → −x of the far field splits Γ into a symmetric and an antisymmetric half of n/2 dofs each,
-and the two parities' (and the k and k − Δ quadratures') eigen-solves run on two threads.
+products on the patch; independent of ζ, t_window and tol; kept in memory per N; the two parities'
+recurrences on two threads, one BLAS thread each) and :func:`gauss_quadrature`: per mirror parity, the
+eigenvalues and the first block row of the eigenvectors of T_k by band reduction and implicit QL with those
+rows tracked (:mod:`hexbem.bandeig`, O((k b)² b) for b = n/2, in place of the O((k b)³) of a dense ``eigh``,
+which also returned the k b − b rows that are not used). The mirror symmetry x → −x of the far field splits
+Γ into a symmetric and an antisymmetric half of n/2 dofs each, and the two parities' (and the k and k − Δ
+quadratures') eigen-solves run on two threads.
 ζ = 0.2, tol = 1e-8; the β̈ and β(s) columns are errors against :func:`hexbem.kernel.compute_kernel`
 (max abs / max|β̈|) and :func:`hexbem.boundary.compliance` at :func:`check_points`, measured with the
 dense eigen-solve (validation/bench_modal.py; the band eigen-solve agrees with it to 1e-13,
-tests/test_bandeig.py); wall times and peak memory (``python /usr/bin/time``) with the band eigen-solve,
-and, in the last column, the dense one it replaced (OPENBLAS_NUM_THREADS=1, load ≈ 2):
+tests/test_bandeig.py); wall times and peak memory (``python /usr/bin/time``) with the first band
+eigen-solve (Givens rotations and MRRR, since replaced), and, in the last column, the dense one
+(OPENBLAS_NUM_THREADS=1, load ≈ 2):
 
 ====  ========  ======  =====  =========  ==========  ==========  =======  ====================  ======  ==========
 N     t_window  blocks  P      error_t    β̈ to t_w   β(s)        wall     Lanczos / eigen / est  memory  dense eigh
@@ -92,11 +94,13 @@ The β̈ differences are the direct kernel's own accuracy (its estimates: 3.5e-9
 the direct kernel was not computed: more than 20 min on the shared machine). A fit
 for t_window = 100 used to t = 200 is off by 9e-4: the window is a hard limit, not a soft one.
 
-The table's times predate two changes that leave the fit itself unchanged (the β̈ of N = 12, t_window = 200
-agrees with the previous code's to 3e-14): the recurrence's QRs by CholeskyQR2 (:func:`_cholesky_qr2`) and an
-estimate that forms each parity's G(t) once, packed by symmetry (:func:`_parity_gram_series`). Measured in
-``validation/bench_scale.py`` (README "Scale") at N = 24, t_window = 200: Lanczos / eigen / estimate
-24 / 59 / 8 s, against 28.6 / 54.3 / 14.7 s before, with the eigen-solve's share unchanged.
+The table's times predate changes that leave the fit itself unchanged to rounding (β̈ of N = 24,
+t_window = 200 agrees with the older code's to 4e-14): the recurrence's QRs by CholeskyQR2
+(:func:`_cholesky_qr2`), an estimate that forms each parity's G(t) once, packed by symmetry
+(:func:`_parity_gram_series`), the eigen-solve by Householder reduction and QL (:mod:`hexbem.bandeig`) and the
+parities' recurrences side by side. Measured in ``validation/bench_scale.py`` (README "Scale") at
+t_window = 200, Lanczos / eigen / estimate: N = 24 10.5 / 9.3 / 10.6 s (33 s, 740 MB), N = 48 45 / 113 / 44 s
+(207 s, 1.8 GB).
 
 Layered far fields
 ------------------

@@ -69,7 +69,10 @@ def _with_linear_solver(text: str, linear_solver: str) -> str:
 
 
 def run_one(case_name: str, boundary: str, t_end: float, N: int | None = None,
-            linear_solver: str | None = None) -> dict:
+            linear_solver: str | None = None, store=None) -> dict:
+    """Run a variant of ``cases/<case_name>`` (its boundary lines replaced by ``boundary``) to ``t_end`` in a child
+    process with one BLAS thread, its far field from the far-field store ``store`` (default: the environment's);
+    returns the child's measurements."""
     src = ROOT / "cases" / case_name
     text = (src / "case.toml").read_text()
     if N is not None:
@@ -84,6 +87,8 @@ def run_one(case_name: str, boundary: str, t_end: float, N: int | None = None,
         d.mkdir()
         (d / "case.toml").write_text(text)      # its far field comes from the shared far-field store
         env = dict(os.environ, OMP_WAIT_POLICY="PASSIVE", OPENBLAS_NUM_THREADS="1")
+        if store is not None:
+            env["HEXBEM_CACHE_DIR"] = str(store)
         out = subprocess.run([sys.executable, "-c", CHILD, str(d), str(t_end)], capture_output=True, text=True,
                              env=env, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])

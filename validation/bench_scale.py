@@ -93,31 +93,25 @@ def main(argv=None) -> int:
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         store = Path(args.store) if args.store else Path(tmp) / "store"
-        saved = os.environ.get("HEXBEM_CACHE_DIR")
-        os.environ["HEXBEM_CACHE_DIR"] = str(store)      # the run children (bench_run.run_one) find the fit here
-        try:
-            for N in args.N:
-                name = f"nonlinear-N{N}-2MN"
-                env = dict(os.environ)
-                env.pop("OPENBLAS_NUM_THREADS", None)
-                f = fit_one(ROOT / "cases" / name, args.t_end, env)
-                r = run_one(name, 'kind = "bem"\nkernel = "recursive"', args.t_end, linear_solver=args.linear_solver)
-                x = run_one(name, f'kind = "fixed"\nfixed_N = {N}', args.t_end, linear_solver=args.linear_solver)
-                row = dict(N=N, particles=r["particles"], fit=f["wall"], fit_peak=f["peak_mb"], run=r["wall"],
-                           run_peak=r["peak_mb"], steps=r["steps"], jac=r["jacobians"], events=r["events"],
-                           fixed=x["wall"], fixed_steps=x["steps"], fixed_jac=x["jacobians"])
-                rows.append(row)
-                split = " / ".join(f"{f[k]:.1f}" for k in ("lanczos", "eigen", "estimate"))
-                print(f"| {N} | {r['particles']} | {f['wall']:.1f}{'' if f['origin'] == 'computed' else ' (reused)'} "
-                      f"| {split} | {f['peak_mb']:.0f} | {f['blocks']} | {f['modes']} | {r['wall']:.1f} | "
-                      f"{r['peak_mb']:.0f} | {r['steps']} | {r['jacobians']} / {r['factorizations']} | {r['events']} | "
-                      f"{x['wall']:.1f} | {x['steps']} | {x['jacobians']} / {x['factorizations']} | "
-                      f"{r['wall'] / x['wall']:.2f} | {r['balance']:.1e} |", flush=True)
-        finally:
-            if saved is None:
-                os.environ.pop("HEXBEM_CACHE_DIR", None)
-            else:
-                os.environ["HEXBEM_CACHE_DIR"] = saved
+        for N in args.N:
+            name = f"nonlinear-N{N}-2MN"
+            env = dict(os.environ, HEXBEM_CACHE_DIR=str(store))      # the fit goes to the store, the runs read it
+            env.pop("OPENBLAS_NUM_THREADS", None)
+            f = fit_one(ROOT / "cases" / name, args.t_end, env)
+            r = run_one(name, 'kind = "bem"\nkernel = "recursive"', args.t_end, linear_solver=args.linear_solver,
+                        store=store)
+            x = run_one(name, f'kind = "fixed"\nfixed_N = {N}', args.t_end, linear_solver=args.linear_solver,
+                        store=store)
+            row = dict(N=N, particles=r["particles"], fit=f["wall"], fit_peak=f["peak_mb"], run=r["wall"],
+                       run_peak=r["peak_mb"], steps=r["steps"], jac=r["jacobians"], events=r["events"],
+                       fixed=x["wall"], fixed_steps=x["steps"], fixed_jac=x["jacobians"])
+            rows.append(row)
+            split = " / ".join(f"{f[k]:.1f}" for k in ("lanczos", "eigen", "estimate"))
+            print(f"| {N} | {r['particles']} | {f['wall']:.1f}{'' if f['origin'] == 'computed' else ' (reused)'} "
+                  f"| {split} | {f['peak_mb']:.0f} | {f['blocks']} | {f['modes']} | {r['wall']:.1f} | "
+                  f"{r['peak_mb']:.0f} | {r['steps']} | {r['jacobians']} / {r['factorizations']} | {r['events']} | "
+                  f"{x['wall']:.1f} | {x['steps']} | {x['jacobians']} / {x['factorizations']} | "
+                  f"{r['wall'] / x['wall']:.2f} | {r['balance']:.1e} |", flush=True)
     if len(rows) >= 2:
         p = [r["particles"] for r in rows]
         print()
