@@ -471,8 +471,8 @@ def lanczos_coefficients(N: int, blocks: int, progress: Callable[[int, int], Non
 
     Returns ``(symmetric, antisymmetric)`` :class:`LanczosCoefficients`. Independent of ζ: one
     computation serves every damping ratio, window and tolerance (kept in memory per N and medium; a
-    request for fewer blocks than already computed reuses the prefix). ``progress(done, total)`` per
-    block (total = 2·blocks). ``medium``: a layered far field (:class:`hexbem.layers.Layering`, its
+    request for fewer blocks than already computed reuses the prefix). ``progress(done, total)``, from the
+    calling thread, as blocks of the two parities complete (about every 0.2 s; total = 2·blocks). ``medium``: a layered far field (:class:`hexbem.layers.Layering`, its
     undamped operator; the mirror symmetry holds for horizontal layers), None for the half-plane.
 
     >>> s, a = lanczos_coefficients(1, 3)
@@ -787,10 +787,10 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
     ``error_t`` (β̈ of k against k − Δ blocks on the grid ``dt_check``) exceeds ``tol``, at most
     ``max_growth`` times (with ``blocks`` given: exactly that many, no growth). If the estimate still
     exceeds ``tol`` the result has ``reached`` False (this function does not refuse,
-    :func:`modal_fit_for_case` does). ``progress(done, total)`` is called per Lanczos block
+    :func:`modal_fit_for_case` does). ``progress(done, total)`` is called as Lanczos blocks complete
     (total = 2·blocks; not called when the recurrence is already in memory), then
     ``progress(done, total, "eigen-solve")`` per eigen-decomposition of one parity's block Jacobi
-    matrix (two per quadrature, at k and k − Δ blocks: most of the fit's time for large N and windows).
+    matrix (two per quadrature, at k and k − Δ blocks: about half of the fit's time at N = 48).
 
     Returns a :class:`ModalFit` (dimensionless; Eqs. 7–8 and 44–46; hexbem.conventions §4).
     """
