@@ -30,15 +30,17 @@ cached on disk after the first call, ≈ 3 s) and release the GIL, so concurrent
 Measured on this 2-core machine (one thread) for the block Jacobi matrix of the half-plane with 97 blocks,
 one solve, each pair in one sitting:
 
-=====  ======  ===  ==============================  ================================  ============
-N      n       b    reduction: Householder / Givens  tridiagonal: QL / MRRR + Hᵀ Z    dense eigh
-=====  ======  ===  ==============================  ================================  ============
-24     7081    73   1.8 / 4.0 s                      1.7 / 8.7 s                       86 s, 0.8 GB
-48     14065   145  23–27 / 72 s                     19–22 s / —                       —
-=====  ======  ===  ==============================  ================================  ============
+=====  ======  ===  ==============================  ======================================  ============
+N      n       b    reduction: Householder / Givens  tridiagonal: QL / unbatched QL / MRRR   dense eigh
+=====  ======  ===  ==============================  ======================================  ============
+24     7081    73   1.8 / 4.0 s                      1.7–4.4 / 1.7–4.6 / 8.7 s               86 s, 0.8 GB
+48     14065   145  23–27 / 72 s                     15 / 45 s / —                           —
+=====  ======  ===  ==============================  ======================================  ============
 
 (Givens: the same chase by plane rotations, LAPACK ``dsbtrd``'s scheme, which this replaced; its update of a
-column of the band is a strided loop. MRRR, ``dstemr``, needs the n × n eigenvectors: 0.4 GB at N = 24.)
+column of the band is a strided loop. Unbatched QL: each sweep applied to H at once, which streams H once per
+sweep; at N = 24 H fits the cache and batching makes no measurable difference within this machine's drift.
+MRRR, ``dstemr``, needs the n × n eigenvectors: 0.4 GB at N = 24.)
 
 >>> rng = np.random.default_rng(1)
 >>> A = rng.standard_normal((30, 30)); A = A + A.T
@@ -52,7 +54,6 @@ True
 """
 
 from __future__ import annotations
-
 
 import numpy as np
 from numba import njit
@@ -124,17 +125,19 @@ def _householder(x):    # pragma: no cover (compiled; exercised through tridiago
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
-def _left(L, D, r0, c0, w, v, tau, work):    # pragma: no cover (compiled)
-    # S[r0 : r0 + len(v), c0 : c0 + w] ← (I − τ v vᵀ) · that block
+def _left(M, r0, base, shift, w, v, tau, work):    # pragma: no cover (compiled)
+    # Rows r0 … r0 + len(v) − 1 of a block ← (I − τ v vᵀ) · those rows, where row r0 + i of the block is
+    # M[r0 + i, base − shift·i : … + w]: the row-stored band (shift 1, base = D + c0 − r0 for the block's first
+    # column c0) or a dense array (shift 0, base 0)
     acc = work[:w]
     acc[:] = 0.0
     for i in range(v.size):
-        row = L[r0 + i, D + c0 - r0 - i: D + c0 - r0 - i + w]
+        row = M[r0 + i, base - shift * i: base - shift * i + w]
         vi = v[i]
         for c in range(w):
             acc[c] += vi * row[c]
     for i in range(v.size):
-        row = L[r0 + i, D + c0 - r0 - i: D + c0 - r0 - i + w]
+        row = M[r0 + i, base - shift * i: base - shift * i + w]
         ti = tau * v[i]
         for c in range(w):
             row[c] -= ti * acc[c]
@@ -184,23 +187,6 @@ def _two_sided(L, D, s, v, tau, p):    # pragma: no cover (compiled)
 
 
 @njit(cache=True, nogil=True, fastmath=_FAST)
-def _left_dense(H, r0, v, tau, work):    # pragma: no cover (compiled)
-    # H[r0 : r0 + len(v)] ← (I − τ v vᵀ) · those rows, for a dense H
-    acc = work[:H.shape[1]]
-    acc[:] = 0.0
-    for i in range(v.size):
-        row = H[r0 + i]
-        vi = v[i]
-        for c in range(acc.size):
-            acc[c] += vi * row[c]
-    for i in range(v.size):
-        row = H[r0 + i]
-        ti = tau * v[i]
-        for c in range(acc.size):
-            row[c] -= ti * acc[c]
-
-
-@njit(cache=True, nogil=True, fastmath=_FAST)
 def _column_reflector(L, D, r0, r1, c, v):    # pragma: no cover (compiled)
     # The reflector that annihilates S[r0 + 1 : r1, c] into S[r0, c] = β; v[: r1 − r0] ← its vector. Returns τ.
     for i in range(r1 - r0):
@@ -231,19 +217,19 @@ def _reduce(L, b, D, H):    # pragma: no cover (compiled; exercised through trid
         tau = _column_reflector(L, D, j + 1, j + 1 + nb, j, v)
         s = j + 1
         while True:
+            r0, r1 = s + nb, min(n, s + nb + b)                  # the rows below the current block
             if tau != 0.0:
                 vs = v[:nb]
                 if s <= top:
-                    _left_dense(H, s, vs, tau, work)
+                    _left(H, s, 0, 0, H.shape[1], vs, tau, work)
                     top = max(top, s + nb - 1)
                 _two_sided(L, D, s, vs, tau, p)
-                _right(L, D, s + nb, min(n, s + nb + b), s, vs, tau)
-            r0, r1 = s + nb, min(n, s + nb + b)
+                _right(L, D, r0, r1, s, vs, tau)
             if r1 - r0 < 2:
                 break
             tau = _column_reflector(L, D, r0, r1, s, v)
             if tau != 0.0:
-                _left(L, D, r0, s + 1, nb - 1, v[:r1 - r0], tau, work)
+                _left(L, r0, D + s + 1 - r0, 1, nb - 1, v[:r1 - r0], tau, work)
             s, nb = r0, r1 - r0
 
 

@@ -432,7 +432,7 @@ def _compute_lanczos(N: int, blocks: int, progress=None, medium=None):
 
 
 class _Stopped(Exception):
-    """A recurrence or eigen-solve on a worker thread gave up because the calling thread stopped waiting."""
+    """A Lanczos recurrence on a worker thread gave up because the calling thread stopped waiting for it."""
 
 
 def _on_threads(jobs, workers: int = 2, poll=None, on_done=None, stop=None):
@@ -472,8 +472,9 @@ def lanczos_coefficients(N: int, blocks: int, progress: Callable[[int, int], Non
     Returns ``(symmetric, antisymmetric)`` :class:`LanczosCoefficients`. Independent of ζ: one
     computation serves every damping ratio, window and tolerance (kept in memory per N and medium; a
     request for fewer blocks than already computed reuses the prefix). ``progress(done, total)``, from the
-    calling thread, as blocks of the two parities complete (about every 0.2 s; total = 2·blocks). ``medium``: a layered far field (:class:`hexbem.layers.Layering`, its
-    undamped operator; the mirror symmetry holds for horizontal layers), None for the half-plane.
+    calling thread, as blocks of the two parities complete (about every 0.2 s; total = 2·blocks). ``medium``:
+    a layered far field (:class:`hexbem.layers.Layering`, its undamped operator; the mirror symmetry holds for
+    horizontal layers), None for the half-plane.
 
     >>> s, a = lanczos_coefficients(1, 3)
     >>> len(s.diag), s.diag[0].shape, len(a.sub), a.sub[0].shape, s.deflated

@@ -58,7 +58,7 @@ def main(argv=None) -> int:
         rng = np.random.default_rng(0)
         for k, store in enumerate(stores[1:], start=1):
             V = fit.vectors * (1 + args.scale * rng.standard_normal(fit.vectors.shape))
-            target = Path(str(path).replace(str(stores[0]), str(store)))
+            target = store / path.relative_to(stores[0])
             target.parent.mkdir(parents=True, exist_ok=True)
             save_modal_fit(replace(fit, vectors=V), target)
             got = modal_kernels(t, fit.poles, load_modal_fit(target).vectors, fit.zeta, derivatives=(2,))[0]
