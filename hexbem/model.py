@@ -160,10 +160,23 @@ class LatticeDAE:
         return y[4 * self.n_free + self.n_nonlinear:]
 
     def full(self, a_free):
-        """Scatter per-free-particle (F, 2) values into all P particles (fixed ones zero)."""
-        out = np.zeros((self.n_particles, 2))
-        out[self.free] = a_free
+        """Per-free-particle (F, 2) values scattered into all P particles (fixed ones zero), read-only.
+
+        With every particle free and in order (a far field on Γ) that is ``a_free`` itself, as a read-only
+        view: the residual asks for it a dozen times per call, and the copies were 5 % of a run at N = 24.
+        """
+        if self._all_free():
+            out = a_free.view()
+        else:
+            out = np.zeros((self.n_particles, 2))
+            out[self.free] = a_free
+        out.setflags(write=False)
         return out
+
+    def _all_free(self) -> bool:
+        if "all_free" not in self._cache:
+            self._cache["all_free"] = bool(np.array_equal(self.free, np.arange(self.n_particles)))
+        return self._cache["all_free"]
 
     # ----------------------------------------------------------------- kinematics
     def kinematics(self, u, v):
@@ -312,6 +325,12 @@ class LatticeDAE:
     # ----------------------------------------------------------------- residual
     def residual(self, t, y, yp, modes, extra_force=None):
         """F(t, y, ẏ) for the given element modes; ``extra_force`` (F, 2) is added to f_ext on free dofs."""
+        return self.residual_and_interface(t, y, yp, modes, extra_force)[0]
+
+    def residual_and_interface(self, t, y, yp, modes, extra_force=None):
+        """(F(t, y, ẏ), g): the residual and the interface force g of :meth:`interface_force` that it
+        contains (None without a far field), so that the radiated power needs no second evaluation."""
+        g = None
         u_f, v_f, epsB = self.split(y)
         up_f, vp_f, epsBdot = self.split(yp)
         lam = self.contact_force(y)
@@ -324,7 +343,7 @@ class LatticeDAE:
         vp = self.full(vp_f)
         if self.boundary is not None:
             b = self.boundary
-            g = (self.mass[b.gamma, None] * vp[b.gamma] + f_int[b.gamma]).ravel()
+            g = self._interface(vp, f_int)
             known, Q = b.history.split(t)
             alpha = b.history.stabilization
             # The stabilised boundary equation (see hexbem.convolution): the constraint u_Γ + β*g = 0 and its
@@ -342,24 +361,30 @@ class LatticeDAE:
             accel = np.einsum("ek,ek->e", n[nl], vp[j] - vp[i])
             ddot = accel + self._constraint_drift(n, d, edot, dv, modes)
             r_l = np.where(held, self._reduced_mass() * ddot, lam)
-        return np.concatenate([(up_f - v_f).ravel(), r_v.ravel(), r_e, r_l])
+        return np.concatenate([(up_f - v_f).ravel(), r_v.ravel(), r_e, r_l]), g
 
     def interface_force(self, t, y, yp, modes):
         """g = M_Γ v̇_Γ + f_int,Γ (2nΓ,), the force of the far field on the near field's Γ particles."""
-        b = self.boundary
         u_f, v_f, epsB = self.split(y)
         _, vp_f, epsBdot = self.split(yp)
         u, v, vp = self.full(u_f), self.full(v_f), self.full(vp_f)
         n, d, e, edot, _ = self.kinematics(u, v)
         F = self.element_forces(modes, e, edot, d, epsB, epsBdot, self.contact_force(y))
         f_int = self.internal_force(F, n)
-        return (self.mass[b.gamma, None] * vp[b.gamma] + f_int[b.gamma]).ravel()
+        return self._interface(vp, f_int)
+
+    def _interface(self, vp, f_int):
+        gamma = self.boundary.gamma
+        return (self.mass[gamma, None] * vp[gamma] + f_int[gamma]).ravel()
 
     def radiated_power(self, t, y, yp, modes) -> float:
         """Power flowing from the near field into the far field, −g · v_Γ (0 without a far field)."""
         if self.boundary is None:
             return 0.0
-        g = self.interface_force(t, y, yp, modes)
+        return self.power_into_far_field(self.interface_force(t, y, yp, modes), y)
+
+    def power_into_far_field(self, g, y) -> float:
+        """−g · v_Γ for the interface force g (2nΓ,) at the state y."""
         v = self.full(self.split(y)[1])
         return -float(g @ v[self.boundary.gamma].ravel())
 

@@ -132,9 +132,9 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
     def resfn(t, y, yp, res):
         counters["residuals"] += 1
         yd, ypd = y[:n_dae], yp[:n_dae]
-        res[:n_dae] = dae.residual(t, yd, ypd, modes)
+        res[:n_dae], g = dae.residual_and_interface(t, yd, ypd, modes)
         p_in, visc, bing, fric = dae.powers(t, yd, ypd, modes)
-        p_rad = dae.radiated_power(t, yd, ypd, modes)
+        p_rad = 0.0 if g is None else dae.power_into_far_field(g, yd)
         res[n_dae:] = yp[n_dae:] - np.array([p_in, visc, bing, fric, p_rad])
 
     dae_pattern = dae.sparsity()

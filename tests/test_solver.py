@@ -311,23 +311,23 @@ def test_event_storm_refusal(tmp_path):
 NAN_AFTER_2 = """
 import numpy as np
 import hexbem.model
-_residual = hexbem.model.LatticeDAE.residual
+_residual = hexbem.model.LatticeDAE.residual_and_interface
 def residual(self, t, *args, **kwargs):
-    r = _residual(self, t, *args, **kwargs)
-    return r * np.nan if t > 2.0 else r
-hexbem.model.LatticeDAE.residual = residual
+    r, g = _residual(self, t, *args, **kwargs)
+    return (r * np.nan if t > 2.0 else r), g
+hexbem.model.LatticeDAE.residual_and_interface = residual
 """
 
 
 def test_solver_failure_is_reported(tmp_path, monkeypatch):
     case = _nonlinear_short(tmp_path, "nan")
-    real = LatticeDAE.residual
+    real = LatticeDAE.residual_and_interface
 
     def residual(self, t, *args, **kwargs):
-        r = real(self, t, *args, **kwargs)
-        return r * np.nan if t > 2.0 else r
+        r, g = real(self, t, *args, **kwargs)
+        return (r * np.nan if t > 2.0 else r), g
 
-    monkeypatch.setattr(LatticeDAE, "residual", residual)
+    monkeypatch.setattr(LatticeDAE, "residual_and_interface", residual)
     hist = _integrate(case)
     assert not hist.complete and hist.message.startswith("IDA failed at t = 2")
     assert hist.time[-1] == pytest.approx(2.0) and np.isfinite(np.array(hist.y)).all()
