@@ -241,10 +241,64 @@ def test_modal_convolution_matches_history_convolution(alpha, zeta):
     assert np.abs(H(modal) - H(direct)).max() < 1e-8 * np.abs(H(direct)).max()
 
 
+def _oscillator_reference(lam, V, zeta, alpha, minv, history, t, g_t):
+    """H + 2α β̇*g + α² β*g at t for g piecewise linear through ``history`` [(t_k, g_k)] (a repeated time: the
+    later g starts the next piece) and on to (t, g_t): each component z̈ + 2ζλż + λz = v_pᵀ g advanced over
+    every piece by the matrix exponential of its augmented linear system, independent of the φ functions."""
+    from scipy.linalg import expm
+
+    pieces = list(zip(history[:-1], history[1:])) + [(history[-1], (t, g_t))]
+    H = (V @ V.T - minv) @ g_t
+    for p, lp in enumerate(lam):
+        x = np.zeros(4)                                # (z, ż, f, ḟ), ḟ constant on a piece
+        for (ta, ga), (tb, gb) in pieces:
+            h = tb - ta
+            if h <= 0:
+                continue
+            fa, fb = V[:, p] @ ga, V[:, p] @ gb
+            x[2:] = fa, (fb - fa) / h
+            M = np.zeros((4, 4))
+            M[0, 1], M[1, 0], M[1, 1], M[1, 2], M[2, 3] = 1.0, -lp, -2 * zeta * lp, 1.0, 1.0
+            x = expm(M * h) @ x
+        H -= V[:, p] * ((2 * zeta * lp - 2 * alpha) * x[1] + (lp - alpha**2) * x[0])
+    return H
+
+
+@pytest.mark.parametrize("zeta", [0.2, 0.9])
+def test_modal_convolution_against_matrix_exponential(zeta):
+    # The exact oscillator update as hexbem runs it (accepts recorded and applied in the next split's pass over
+    # V, a repeated accept at one time as after a state switch, several trial times between accepts, the
+    # parity blocks), against the matrix exponential of each component's augmented system. ζ = 0.9 makes the
+    # fast components overdamped (two real roots each). Both are exact for piecewise-linear g; 1e-11 is
+    # rounding (the closed-form φ2 loses ~1e-16/|r h|).
+    from hexbem.convolution import ModalConvolution
+    from hexbem.modal import inverse_far_mass, modal_fit, parity_bases
+
+    fit = modal_fit(2, 0.2, t_window=10.0)
+    lam, V, minv, alpha = fit.poles, fit.vectors, np.diag(inverse_far_mass(2)), 0.7
+    assert (zeta * zeta * lam > 1).any() == (zeta > 0.5)
+    conv = ModalConvolution(lam, V, zeta, minv, stabilization=alpha, subspaces=parity_bases(2))
+    rng = np.random.default_rng(5)
+    gs = rng.standard_normal((12, V.shape[0]))
+    history = [(0.0, np.zeros(V.shape[0]))]
+    conv.accept(0.0, history[0][1])
+    script = [("trial", 0.05), ("trial", 0.1), ("accept", 0.1), ("accept", 0.1), ("trial", 0.4), ("accept", 0.3),
+              ("trial", 0.3), ("accept", 1.7), ("trial", 1.75), ("trial", 1.72), ("accept", 1.72), ("trial", 6.0)]
+    for k, (what, t) in enumerate(script):
+        if what == "accept":
+            conv.accept(t, gs[k])
+            history.append((t, gs[k]))
+            continue
+        known, Q = conv.split(t)
+        H = known + Q @ gs[k]
+        ref = _oscillator_reference(lam, V, zeta, alpha, minv, history, t, gs[k])
+        assert np.abs(H - ref).max() <= 1e-11 * np.abs(ref).max(), (k, t)
+
+
 def test_modal_weight_series_and_parity_blocks():
     # The implicit weight Q(h) from its power series in h against the same weight from the closed-form φ2
     # in low-rank form (the closed form loses ~1e-16/|r h| to cancellation, hence 1e-11 at h ≥ 1e-4), and
-    # the products with V on the two mirror-parity blocks against the plain products (rounding only).
+    # the passes over V on the two mirror-parity blocks against the pass over V itself (rounding only).
     from hexbem.convolution import ModalConvolution, _LowRankUpdate
     from hexbem.modal import inverse_far_mass, modal_fit, parity_bases
 
@@ -252,7 +306,7 @@ def test_modal_weight_series_and_parity_blocks():
     minv = np.diag(inverse_far_mass(2))
     plain = ModalConvolution(fit.poles, fit.vectors, 0.2, minv, stabilization=1.0)
     blocks = ModalConvolution(fit.poles, fit.vectors, 0.2, minv, stabilization=1.0, subspaces=parity_bases(2))
-    assert blocks._blocks is not None and plain._blocks is None
+    assert plain._blocks[0][0] is None and len(blocks._blocks) == 2
     assert sorted(len(cols) for _, _, cols in blocks._blocks) == [len(fit.poles) // 2] * 2
     radius = np.abs(plain.r).max()
     for h in (1e-4, 1e-2, 0.3, 1.0, plain.SERIES_RANGE / radius):
@@ -260,11 +314,10 @@ def test_modal_weight_series_and_parity_blocks():
         low_rank = _LowRankUpdate(plain.correction, plain.V, plain._per_component(plain.kappa * B)).toarray()
         series = blocks._weight_matrix(h)
         assert np.abs(series - low_rank).max() <= 1e-11 * np.abs(low_rank).max(), h
-    rng = np.random.default_rng(1)
-    y, g = rng.standard_normal(len(fit.poles)), rng.standard_normal(fit.vectors.shape[0])
-    np.testing.assert_allclose(blocks._v_times(y), fit.vectors @ y, rtol=0, atol=1e-13 * np.abs(fit.vectors @ y).max())
-    np.testing.assert_allclose(blocks._vt_times(g), fit.vectors.T @ g, rtol=0,
-                               atol=1e-13 * np.abs(fit.vectors.T @ g).max())
+        # The terms a step needs (_series_terms) against all of them: the dropped ones are below 1e-17.
+        full = blocks.correction - np.tensordot(h ** np.arange(1, blocks.SERIES_TERMS + 1), blocks._series, axes=1)
+        assert np.abs(series - full).max() <= 1e-15 * np.abs(full).max(), h
+    g = np.random.default_rng(1).standard_normal(fit.vectors.shape[0])
     # A whole history: both give the same H to rounding, also past the series' range (low-rank there).
     for conv in (plain, blocks):
         conv.accept(0.0, np.zeros(len(g)))
@@ -278,21 +331,28 @@ def test_modal_weight_series_and_parity_blocks():
         ModalConvolution(fit.poles, fit.vectors, 0.2, minv, subspaces=[np.eye(len(g))[:, :7], np.eye(len(g))[:, 7:]])
 
 
-def test_phi_functions_against_mpmath():
-    # φ1, φ2 of the exact oscillator update, over |x| from 1e-8 to 10 in every direction of the complex
-    # plane, against 40-digit mpmath. The closed forms lose ~1e-16/|x| to cancellation just above the
-    # series threshold |x| = 1e-2, hence 1e-13.
+def test_oscillator_factors_against_mpmath():
+    # e^x, φ1 − φ2 and φ2 of the exact oscillator update (c = h = 1, so A = φ1 − φ2 and B = φ2), over |x|
+    # from 1e-8 to 10 in every direction of the complex plane, against 40-digit mpmath. The closed forms lose
+    # ~1e-16/|x| to cancellation just above the series threshold |x| = 1e-2, hence 1e-13; and c h scales both.
     import mpmath as mp
 
-    from hexbem.convolution import _phi12
+    from hexbem.convolution import _oscillator_factors
 
     rng = np.random.default_rng(0)
     x = 10 ** rng.uniform(-8, 1, 300) * np.exp(1j * rng.uniform(0, 2 * np.pi, 300))
-    e, p1, p2 = _phi12(x)
+    x[:4] = [1e-2 * (1 - 1e-12), 1e-2 * (1 + 1e-12), 1e-2j, -1e-2]        # either side of the threshold
+    e, A, B = _oscillator_factors(x, np.ones(len(x), complex), 1.0)
     with mp.workdps(40):
-        for xi, a, b in zip(x, p1, p2):
+        for xi, a, b in zip(x, A, B):
             z = mp.mpc(xi.real, xi.imag)
-            assert abs(complex((mp.exp(z) - 1) / z) - a) <= 1e-13 * abs(a)
-            assert abs(complex((mp.exp(z) - 1 - z) / z**2) - b) <= 1e-13 * abs(b)
-    # e = expm1(x) + 1 carries an absolute rounding of ~1e-16, which is all the update ξ ← e ξ sees.
+            phi2 = (mp.exp(z) - 1 - z) / z**2
+            phi12 = (mp.exp(z) - 1) / z - phi2
+            assert abs(complex(phi12) - a) <= 1e-13 * abs(a)
+            assert abs(complex(phi2) - b) <= 1e-13 * abs(b)
+    # e = (e^x − 1) + 1 carries an absolute rounding of ~1e-16, which is all the update ξ ← e ξ sees.
     np.testing.assert_allclose(e, np.exp(x), rtol=4e-15, atol=3e-16)
+    c, h = rng.normal(size=len(x)) + 1j * rng.normal(size=len(x)), 0.37
+    e2, A2, B2 = _oscillator_factors(x / h, c, h)
+    np.testing.assert_allclose(A2, c * h * A, rtol=1e-14)
+    np.testing.assert_allclose(B2, c * h * B, rtol=1e-14)
