@@ -7,6 +7,13 @@ integrated as five extra quadrature variables (load work, viscous, Bingham and f
 dissipation, and the work done on the far field), so that the energy balance is a check and not a
 by-product of output sampling.
 
+IDA steps one internal step at a time (every accepted step enters the far field's history) and stops only
+at the load's kinks and the end. The output times are read from IDA's interpolating polynomial over the
+step that passed them (of the order of the method, so within IDA's own local error); in a step that ended
+at a root, from the cubic Hermite interpolant of its end points. Outputs therefore never change the
+integration: landing on each of them (IDA's tstop, as hexbem did before) cut the steps into slivers and
+changed c_j at every output, and cost 1.7× the steps and 5× the Jacobians (nonlinear-N12-2MN to t = 200).
+
 IDA's Newton iterations are solved either by SUNDIALS' SuperLU_MT on the full sparse Jacobian, or by IDA's
 GMRES preconditioned with the exact LU of the Jacobian reduced to the displacements (:mod:`hexbem.linsolve`),
 the faster from N = 8 on (:data:`LINEAR_SOLVERS`, :data:`REDUCED_MIN_FREE`).
@@ -86,6 +93,14 @@ class History:
     complete: bool = False
     message: str = ""
     stats: dict = field(default_factory=dict)
+
+
+def _hermite(t0, y0, yp0, t1, y1, yp1, t):
+    """The cubic Hermite interpolant of (y, ẏ) at t0 and t1, at t0 ≤ t ≤ t1."""
+    h = t1 - t0
+    s = (t - t0) / h
+    h00, h10, h01, h11 = (1 + 2 * s) * (1 - s) ** 2, s * (1 - s) ** 2, s * s * (3 - 2 * s), s * s * (s - 1)
+    return h00 * y0 + h10 * h * yp0 + h01 * y1 + h11 * h * yp1
 
 
 def _events_storm(times: list, window: float, limit: int) -> bool:
@@ -183,6 +198,10 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
     def eventsfn(t, y, yp, events):
         events[:] = dae.events(t, y[:n_dae], yp[:n_dae], modes) if B else 1.0
 
+    # IDA's steps never exceed the output spacing, as when it landed on every output time: the far field's
+    # product integration (g linear over a step, second order in h) is outside IDA's error test and relies on
+    # this cap (measured without it: the N = 2 half-plane against inverse Laplace, late error 4e-8 -> 1.4e-6).
+    max_step = float(np.diff(np.concatenate([[0.0], t_out])).max())
     n_events = max(3 * B, 1)
     eventsfn.direction = rh.event_directions(B) if B else np.array([0])
     eventsfn.terminal = [False] * n_events
@@ -195,7 +214,7 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
             # scikit-sundae warns that its own sparse finite-difference Jacobian is unused: we give jacfn.
             warnings.filterwarnings("ignore", message="Custom sparse Jacobian approximation")
             common = dict(eventsfn=eventsfn, num_events=n_events, rtol=rtol, atol=atol, max_num_steps=100000,
-                          max_step=0.0, first_step=first_step)
+                          max_step=max_step, first_step=first_step)
             if linear_solver == "superlu":
                 return IDA(resfn, jacfn=jacfn, linsolver="sparse", sparsity=pattern, **common)
             # The element states changed: the last LU is of another Jacobian.
@@ -273,42 +292,80 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
     stops = sorted(s for s in stops if 0 < s < t_out[-1])
     k = 0
     try:
-        y, yp0 = switch(t, y, np.zeros(3 * B, int))
+        y, yp_cur = switch(t, y, np.zeros(3 * B, int))
         solver = new_solver()
-        solver.init_step(t, y, yp0)
+        solver.init_step(t, y, yp_cur)
+
+        interpolated = False
+
+        def record(t_k, y_k):
+            nonlocal k
+            hist.time.append(t_k)
+            hist.y.append(y_k)
+            hist.state.append(modes.state.copy())
+            hist.d_lock.append(modes.d_lock.copy())
+            k += 1
+            if progress is not None:
+                progress(t_k, counters["events"])
+
+        def record_passed(t_now, before_switch, root=None):
+            """Record the output times that the last step (t_prev, t_now] passed (before a switch at t_now:
+            those before it): from IDA's interpolant over that step (IDA_NORMAL with tout behind IDA's t returns
+            y(tout) without a step); in a step that ended at a root, which IDA must not be asked about again
+            (its root search would restart), from the cubic Hermite interpolant of (y, ẏ) at the step's ends,
+            ``root`` = (y, ẏ) at the root."""
+            nonlocal interpolated
+            while k < len(t_out) and (t_out[k] < t_now * (1 - 1e-14) - 1e-14 if before_switch
+                                      else t_out[k] <= t_now * (1 + 1e-14) + 1e-14):
+                if abs(t_out[k] - t_now) <= 1e-12 * max(1.0, t_now):
+                    record(t_out[k], y.copy())
+                elif root is not None:
+                    record(t_out[k], _hermite(t_prev, y_prev, yp_prev, t_now, *root, t_out[k]))
+                else:
+                    out_k = solver.step(float(t_out[k]), method="normal")
+                    interpolated = True
+                    record(t_out[k], np.array(np.atleast_2d(out_k.y)[0]))
+
         while k < len(t_out):
-            target = t_out[k]
             stop = next((s for s in stops if s > t * (1 + 1e-14) + 1e-14), None)
-            tstop = target if stop is None or stop >= target else stop
-            # One internal step at a time: the far field's history needs every accepted step.
+            tstop = t_out[-1] if stop is None else stop
+            # One internal step at a time: the far field's history needs every accepted step. IDA stops only at
+            # the load's kinks and the end; the output times are interpolated (record_passed), because landing
+            # on each of them cut IDA's steps into slivers and changed c_j at every output: measured on
+            # nonlinear-N12-2MN to t = 200, 7854 steps and 1754 Jacobians then, 4499 and 336 now.
             out = solver.step(tstop, method="onestep", tstop=tstop)
             if out.status < 0:
                 raise SimulationError(f"IDA failed at t = {float(np.atleast_1d(out.t)[0]):.6g}: {out.message}")
             t_new = float(np.atleast_1d(out.t)[0])
+            if out.status == 0 and t_new <= t:
+                if interpolated:
+                    interpolated = False
+                    continue    # IDA returns its last step once more after an interpolated output: no new step
+                # A step that does not advance t: IDA's steps have shrunk below t's rounding (it creeps up to a
+                # point past which the residual fails, e.g. NaN), and it would go on to max_num_steps.
+                raise SimulationError(f"IDA failed at t = {t:.6g}: its steps no longer advance t (step size below "
+                                      "the rounding of t)")
+            interpolated = False
             if out.status != 2 and t_new > t:
                 h_last = t_new - t          # the last full step (a root cuts its step short)
+            t_prev, y_prev, yp_prev = t, y, yp_cur
             t = t_new
             y = np.array(np.atleast_2d(out.y)[0])
-            yp_out = np.array(np.atleast_2d(out.yp)[0])
+            yp_out = yp_cur = np.array(np.atleast_2d(out.yp)[0])
             counters["steps"] += 1
             accept(t, y, yp_out)
             at_stop = stop is not None and abs(t - stop) <= 1e-12 * max(1.0, stop)
             if out.status == 2 or at_stop:
-                # A root, or a stop at a kink of the load: switch what is due and restart IDA there.
+                # A root, or a stop at a kink of the load: the outputs before it, then switch what is due and
+                # restart IDA there.
+                record_passed(t, before_switch=True, root=(y, yp_out) if out.status == 2 else None)
                 y, yp_new = switch(t, y, out.i_events[-1] if out.status == 2 else np.zeros(3 * B, int))
                 counters["restarts"] += out.status != 2
                 accept(t, y, yp_new)
                 solver = new_solver(FIRST_STEP_FRACTION * h_last)
                 solver.init_step(t, y, yp_new)
-            if abs(t - target) > 1e-12 * max(1.0, target):
-                continue   # short of the next output time
-            hist.time.append(t)
-            hist.y.append(y)
-            hist.state.append(modes.state.copy())
-            hist.d_lock.append(modes.d_lock.copy())
-            k += 1
-            if progress is not None:
-                progress(t, counters["events"])
+                yp_cur = yp_new
+            record_passed(t, before_switch=False)
         hist.complete = True
         hist.message = f"completed t = {t_out[-1]:g}"
     except (SimulationError, LockError) as exc:

@@ -149,8 +149,9 @@ def test_stabilised_boundary_equation_does_not_drift(tmp_path, halfplane_N2_kern
     # of the near field is a null mode of its error: without feedback (α = 0) IDA's and the product rule's
     # errors integrate into a rigid drift that grows linearly in t (measured at t = 60: 7e-4 relative L2,
     # late error 4e-4 of the peak). With α = 1 the constraint u_Γ + β*g = 0 is restored at rate 1 and the
-    # error stays at the solver's level (measured 5.5e-6 and 4e-8), against the half-plane response by
-    # inverse Laplace (independent of the time-domain machinery).
+    # error stays at the solver's level, against the half-plane response by inverse Laplace (independent of the
+    # time-domain machinery). At the default rtol 1e-8, measured 3.3e-6 and 1.0e-7 (1.7e-5 and 1.4e-6 at 1e-7,
+    # 1.3e-6 and 6.6e-8 at 1e-9: IDA's error, since outputs no longer cut its steps).
     from hexbem.halfplane import time_response
     from hexbem.simulation import build_dae
     from hexbem.solver import integrate
@@ -162,7 +163,7 @@ def test_stabilised_boundary_equation_does_not_drift(tmp_path, halfplane_N2_kern
     case = load_case(d)
     dae, lat, _, _ = build_dae(case, kernel=halfplane_N2_kernel)
     t = np.arange(1, 241) * 0.25
-    hist = integrate(dae, t, rtol=1e-7, atol=1e-11, stops=(case.pulse().duration,))
+    hist = integrate(dae, t, rtol=1e-8, atol=1e-12, stops=(case.pulse().duration,))
     assert hist.complete, hist.message
     u = np.array(hist.y)[:, : 2 * lat.n_particles].reshape(len(t), -1, 2)[:, lat.index(0, 0)]
     ref = time_response((0, 0), case.load.direction, case.pulse(), [(0, 0)], t, zeta=0.2).values[:, 0]

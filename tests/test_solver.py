@@ -341,3 +341,36 @@ def test_solver_failure_is_reported(tmp_path, monkeypatch):
     assert "hexbem: run stopped: IDA failed at t = 2" in proc.stderr and "(marked incomplete)" in proc.stderr
     t = _assert_partial_file(case.directory / "results" / "nan.nc", "IDA failed")
     assert t[-1] == pytest.approx(2.0)
+
+
+def test_output_times_leave_the_integration_unchanged(tmp_path):
+    # IDA stops only at the load's kinks and the end, and the outputs come from its interpolant (cubic Hermite
+    # inside a step that ended at a root). A finer output grid must therefore leave IDA's steps, its events and
+    # the values at the common times exactly as they were: an output that cut a step would change all three.
+    case = _nonlinear_short(tmp_path, "grid")
+    coarse = np.arange(1, 61) * 0.1
+    fine = np.sort(np.concatenate([coarse, coarse - 0.0371, coarse - 0.0713]))
+    runs = []
+    for t_out in (coarse, fine):
+        dae = build_dae(case)[0]
+        runs.append(integrate(dae, t_out, rtol=case.solver.rtol, atol=case.solver.atol,
+                              stops=(case.pulse().duration,)))
+    a, b = runs
+    assert a.complete and b.complete and a.event_time and len(b.time) == len(fine)
+    for key in ("steps", "residual_evaluations", "jacobian_evaluations", "events"):
+        assert a.stats[key] == b.stats[key], key
+    assert a.event_time == b.event_time and a.event_element == b.event_element
+    common = np.searchsorted(fine, coarse)
+    assert np.array_equal(np.array(b.time)[common], coarse)
+    assert np.array_equal(np.array(b.y)[common], np.array(a.y))
+
+
+def test_hermite_output_is_exact_for_cubics():
+    from hexbem.solver import _hermite
+
+    c = np.array([[0.3, -1.2], [2.0, 0.5], [-0.7, 1.1], [0.25, -0.4]])     # y(t) = Σ c_m t^m, two components
+    y = lambda t: sum(c[m] * t**m for m in range(4))
+    yp = lambda t: sum(m * c[m] * t ** (m - 1) for m in range(1, 4))
+    t0, t1 = 1.3, 1.9
+    for t in (1.3, 1.45, 1.77, 1.9):
+        np.testing.assert_allclose(_hermite(t0, y(t0), yp(t0), t1, y(t1), yp(t1), t), y(t), rtol=1e-13)
