@@ -10,8 +10,8 @@ by-product of output sampling.
 IDA steps one internal step at a time (every accepted step enters the far field's history) and stops only
 at the load's kinks and the end. The output times are read from IDA's interpolating polynomial over the
 step that passed them (of the order of the method, so within IDA's own local error); in a step that ended
-at a root, from the cubic Hermite interpolant of its end points. Outputs therefore never change the
-integration: landing on each of them (IDA's tstop, as hexbem did before) cut the steps into slivers and
+at a root, from the cubic Hermite interpolant of its end points. Outputs therefore do not change the
+integration (beyond IDA's step cap, the largest output spacing, kept from before): landing on each of them (IDA's tstop, as hexbem did before) cut the steps into slivers and
 changed c_j at every output, and cost 1.7× the steps and 5× the Jacobians (nonlinear-N12-2MN to t = 200).
 
 IDA's Newton iterations are solved either by SUNDIALS' SuperLU_MT on the full sparse Jacobian, or by IDA's

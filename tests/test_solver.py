@@ -345,11 +345,12 @@ def test_solver_failure_is_reported(tmp_path, monkeypatch):
 
 def test_output_times_leave_the_integration_unchanged(tmp_path):
     # IDA stops only at the load's kinks and the end, and the outputs come from its interpolant (cubic Hermite
-    # inside a step that ended at a root). A finer output grid must therefore leave IDA's steps, its events and
+    # inside a step that ended at a root). Extra output times must therefore leave IDA's steps, its events and
     # the values at the common times exactly as they were: an output that cut a step would change all three.
+    # (IDA's steps are capped at the largest output spacing, which the extra times here leave at 0.1.)
     case = _nonlinear_short(tmp_path, "grid")
     coarse = np.arange(1, 61) * 0.1
-    fine = np.sort(np.concatenate([coarse, coarse - 0.0371, coarse - 0.0713]))
+    fine = np.sort(np.concatenate([coarse, coarse[:40] - 0.0371, coarse[:40] - 0.0713]))
     runs = []
     for t_out in (coarse, fine):
         dae = build_dae(case)[0]
