@@ -11,8 +11,9 @@ IDA steps one internal step at a time (every accepted step enters the far field'
 at the load's kinks and the end. The output times are read from IDA's interpolating polynomial over the
 step that passed them (of the order of the method, so within IDA's own local error); in a step that ended
 at a root, from the cubic Hermite interpolant of its end points. Outputs therefore do not change the
-integration (beyond IDA's step cap, the largest output spacing, kept from before): landing on each of them (IDA's tstop, as hexbem did before) cut the steps into slivers and
-changed c_j at every output, and cost 1.7× the steps and 5× the Jacobians (nonlinear-N12-2MN to t = 200).
+integration (beyond IDA's step cap, the largest output spacing, kept from before). Landing on each of them
+(IDA's tstop, as hexbem did before) cut the steps into slivers and changed c_j at every output, and cost
+1.9× the steps and 5× the Jacobians (nonlinear-N12-2MN to t = 200).
 
 IDA's Newton iterations are solved either by SUNDIALS' SuperLU_MT on the full sparse Jacobian, or by IDA's
 GMRES preconditioned with the exact LU of the Jacobian reduced to the displacements (:mod:`hexbem.linsolve`),
@@ -198,9 +199,10 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
     def eventsfn(t, y, yp, events):
         events[:] = dae.events(t, y[:n_dae], yp[:n_dae], modes) if B else 1.0
 
-    # IDA's steps never exceed the output spacing, as when it landed on every output time: the far field's
-    # product integration (g linear over a step, second order in h) is outside IDA's error test and relies on
-    # this cap (measured without it: the N = 2 half-plane against inverse Laplace, late error 4e-8 -> 1.4e-6).
+    # IDA's steps never exceed the largest output spacing, as when it landed on every output time. A precaution,
+    # not a measured need: the far field's product integration (g linear over a step, second order in h) is
+    # outside IDA's error test. Measured: no change on the N = 2 half-plane drift test; on nonlinear-N12-2MN
+    # 4122 steps with the cap against 4499 without, inside the counts' rounding spread.
     max_step = float(np.diff(np.concatenate([[0.0], t_out])).max())
     n_events = max(3 * B, 1)
     eventsfn.direction = rh.event_directions(B) if B else np.array([0])
@@ -332,7 +334,7 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
             # One internal step at a time: the far field's history needs every accepted step. IDA stops only at
             # the load's kinks and the end; the output times are interpolated (record_passed), because landing
             # on each of them cut IDA's steps into slivers and changed c_j at every output: measured on
-            # nonlinear-N12-2MN to t = 200, 7854 steps and 1754 Jacobians then, 4499 and 336 now.
+            # nonlinear-N12-2MN to t = 200, 7854 steps and 1754 Jacobians then, 4122 and 334 now.
             out = solver.step(tstop, method="onestep", tstop=tstop)
             if out.status < 0:
                 raise SimulationError(f"IDA failed at t = {float(np.atleast_1d(out.t)[0]):.6g}: {out.message}")
@@ -351,14 +353,14 @@ def integrate(dae, t_out, *, rtol=1e-8, atol=1e-12, max_events=100000, stops=(),
             t_prev, y_prev, yp_prev = t, y, yp_cur
             t = t_new
             y = np.array(np.atleast_2d(out.y)[0])
-            yp_out = yp_cur = np.array(np.atleast_2d(out.yp)[0])
+            yp_cur = np.array(np.atleast_2d(out.yp)[0])
             counters["steps"] += 1
-            accept(t, y, yp_out)
+            accept(t, y, yp_cur)
             at_stop = stop is not None and abs(t - stop) <= 1e-12 * max(1.0, stop)
             if out.status == 2 or at_stop:
                 # A root, or a stop at a kink of the load: the outputs before it, then switch what is due and
                 # restart IDA there.
-                record_passed(t, before_switch=True, root=(y, yp_out) if out.status == 2 else None)
+                record_passed(t, before_switch=True, root=(y, yp_cur) if out.status == 2 else None)
                 y, yp_new = switch(t, y, out.i_events[-1] if out.status == 2 else np.zeros(3 * B, int))
                 counters["restarts"] += out.status != 2
                 accept(t, y, yp_new)
