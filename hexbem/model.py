@@ -364,14 +364,34 @@ class LatticeDAE:
         return np.concatenate([(up_f - v_f).ravel(), r_v.ravel(), r_e, r_l]), g
 
     def interface_force(self, t, y, yp, modes):
-        """g = M_Γ v̇_Γ + f_int,Γ (2nΓ,), the force of the far field on the near field's Γ particles."""
+        """g = M_Γ v̇_Γ + f_int,Γ (2nΓ,), the force of the far field on the near field's Γ particles.
+
+        f_int on Γ needs only the elements with an end on Γ. When they are all linear (the nonlinearity kept
+        inside the near field, as in every shipped case) only they are evaluated: the far field's history
+        asks for g at every accepted step, and at N = 24 that is 290 of 2 812 elements.
+        """
         u_f, v_f, epsB = self.split(y)
         _, vp_f, epsBdot = self.split(yp)
         u, v, vp = self.full(u_f), self.full(v_f), self.full(vp_f)
-        n, d, e, edot, _ = self.kinematics(u, v)
-        F = self.element_forces(modes, e, edot, d, epsB, epsBdot, self.contact_force(y))
-        f_int = self.internal_force(F, n)
-        return self._interface(vp, f_int)
+        touching = self._interface_elements()
+        if touching is None:
+            n, d, e, edot, _ = self.kinematics(u, v)
+            F = self.element_forces(modes, e, edot, d, epsB, epsBdot, self.contact_force(y))
+            return self._interface(vp, self.internal_force(F, n))
+        data, K, C = touching
+        n, _, e, edot, _ = _element_kinematics(*data, np.ascontiguousarray(u, dtype=float),
+                                               np.ascontiguousarray(v, dtype=float))
+        return self._interface(vp, _nodal_forces(data[0], K * e + C * edot, n, self.n_particles))
+
+    def _interface_elements(self):
+        """(kinematics data, K_e, C_e) of the elements with an end on Γ, or None if one of them is nonlinear."""
+        if "interface_elements" not in self._cache:
+            on_gamma = np.zeros(self.n_particles, bool)
+            on_gamma[self.boundary.gamma] = True
+            sub = np.flatnonzero(on_gamma[self.bonds].any(axis=1))
+            self._cache["interface_elements"] = None if self.nonlinear[sub].any() else (
+                tuple(np.ascontiguousarray(a[sub]) for a in self._kinematics_data()), self.K_e[sub], self.C_e[sub])
+        return self._cache["interface_elements"]
 
     def _interface(self, vp, f_int):
         gamma = self.boundary.gamma

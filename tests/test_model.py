@@ -193,3 +193,38 @@ def test_rigid_rotation_is_force_free():
     u_all = lat.position @ R.T - lat.position
     n, d, e, edot, _ = dae.kinematics(u_all, np.zeros_like(u_all))
     assert np.abs(e).max() < 1e-15
+
+
+class _NoHistory:
+    """A far field with no history (H = 0): the residual's interface force g does not depend on it."""
+
+    stabilization = 0.0
+
+    def __init__(self, n):
+        self.n = n
+
+    def split(self, t):
+        return np.zeros(self.n), np.zeros((self.n, self.n))
+
+
+@pytest.mark.parametrize("nonlinear_on_gamma", [False, True])
+def test_interface_force_from_the_elements_on_gamma(nonlinear_on_gamma):
+    # interface_force evaluates only the elements with an end on Γ when they are all linear (else all of
+    # them); both must give the g that the residual forms from the whole lattice's internal force.
+    from hexbem.farfield import FarFieldInterface
+
+    lat = build_lattice(4, sigma=0.1, seed=1)
+    K_e, C_e = element_constants(lat, 0.2)
+    nl = np.ones(lat.n_bonds, bool) if nonlinear_on_gamma else ~lat.touches_gamma
+    params = rh.ElementParams.from_rest_lengths(lat.rest_length[nl], K_e[nl], C_e[nl], C_e[nl],
+                                                0.01 * lat.factor[nl], 5 * K_e[nl])
+    boundary = FarFieldInterface(gamma=lat.gamma, rows=lat.gamma, far_mass=lat.far_mass_gamma,
+                                 history=_NoHistory(2 * len(lat.gamma)))
+    dae = LatticeDAE(lat.position, lat.bonds, lat.mass, np.arange(lat.n_particles), K_e, C_e, nl, params,
+                     nl.copy(), lat.index(0, 0), np.array([0, 1.0]), Pulse(0.01), boundary=boundary)
+    assert (dae._interface_elements() is None) == nonlinear_on_gamma
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        y, yp, modes = _point(dae, rng, 1.0)
+        _, g = dae.residual_and_interface(0.3, y, yp, modes)
+        assert np.abs(dae.interface_force(0.3, y, yp, modes) - g).max() <= 1e-14 * np.abs(g).max()

@@ -2,7 +2,8 @@
 
 Usage::
 
-    python validation/bench_scale.py [--N 8 12 24 48] [--t-end 200] [--store DIR] [--linear-solver auto|reduced|superlu]
+    python validation/bench_scale.py [--N 8 12 24 48] [--t-end 200] [--repeat 3] [--store DIR]
+                                     [--linear-solver auto|reduced|superlu]
 
 For each N it takes ``cases/nonlinear-N{N}-2MN`` (matched inside N = 8, 2 MN, the recursive far field) and
 measures, each in its own subprocess so that its peak resident memory is its own:
@@ -14,6 +15,11 @@ measures, each in its own subprocess so that its peak resident memory is its own
   events;
 * the same near field with Γ held fixed (``kind = "fixed"``, ``fixed_N = N``): the boundary overhead is
   the ratio of the two run times.
+
+This machine's speed drifts by ±20 % within minutes, so one pair of runs does not measure the overhead: the
+two configurations run ``--repeat`` times (default 3) each, interleaved ABBA, and the table gives the median
+run times and the median (range) of the per-pair ratios. Steps, Jacobians and events are those of the first
+run (the runs are deterministic; their counts repeat exactly).
 
 Then the growth exponent of each against the number of particles, the slope of a least-squares fit of
 log(cost) on log(particles) over the measured N (two N give the exponent between them). The table
@@ -28,6 +34,7 @@ import json
 import math
 import os
 import platform
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -75,9 +82,13 @@ def main(argv=None) -> int:
     parser.add_argument("--N", nargs="+", type=int, default=[8, 12, 24, 48], help="near-field dimensions")
     parser.add_argument("--t-end", type=float, default=200.0, help="simulated time and fit window (default 200)")
     parser.add_argument("--store", default=None, help="far-field store for the fits (default: a fresh temporary one)")
+    parser.add_argument("--repeat", type=int, default=3,
+                        help="runs of each of the bem and Γ-fixed configurations, interleaved (default 3)")
     parser.add_argument("--linear-solver", choices=("auto", "reduced", "superlu"), default=None,
                         help="the runs' [solver] linear_solver (default: the case's, i.e. auto)")
     args = parser.parse_args(argv)
+    if args.repeat < 1:
+        parser.error(f"--repeat: must be at least 1, got {args.repeat}")
     for N in args.N:
         if not (ROOT / "cases" / f"nonlinear-N{N}-2MN" / "case.toml").is_file():
             parser.error(f"--N: no case cases/nonlinear-N{N}-2MN/case.toml (shipped: N = 8, 12, 24, 48)")
@@ -87,7 +98,7 @@ def main(argv=None) -> int:
     print()
     cols = ("N", "particles", "fit (s)", "fit Lanczos / eigen / estimate (s)", "fit peak (MB)", "blocks", "modes",
             "run (s)", "run peak (MB)", "steps", "Jacobians / LUs", "events", "fixed at Γ (s)", "fixed steps",
-            "fixed Jacobians / LUs", "overhead", "energy residual (bem run)")
+            "fixed Jacobians / LUs", "overhead, median (range)", "energy residual (bem run)")
     print("| " + " | ".join(cols) + " |")
     print("| --- " * len(cols) + "|")
     rows = []
@@ -98,10 +109,19 @@ def main(argv=None) -> int:
             env = dict(os.environ, HEXBEM_CACHE_DIR=str(store))      # the fit goes to the store, the runs read it
             env.pop("OPENBLAS_NUM_THREADS", None)
             f = fit_one(ROOT / "cases" / name, args.t_end, env)
-            r = run_one(name, 'kind = "bem"\nkernel = "recursive"', args.t_end, linear_solver=args.linear_solver,
-                        store=store)
-            x = run_one(name, f'kind = "fixed"\nfixed_N = {N}', args.t_end, linear_solver=args.linear_solver,
-                        store=store)
+            bem, fixed = [], []
+            for k in range(args.repeat):
+                # ABBA: repetition k runs the pair in the order bem, fixed for even k and fixed, bem for odd k,
+                # so that a drift of the machine's speed over the pair cancels in the median ratio.
+                pair = [(bem, 'kind = "bem"\nkernel = "recursive"'), (fixed, f'kind = "fixed"\nfixed_N = {N}')]
+                for out, boundary in (pair if k % 2 == 0 else pair[::-1]):
+                    out.append(run_one(name, boundary, args.t_end, linear_solver=args.linear_solver, store=store))
+            ratios = sorted(b["wall"] / x["wall"] for b, x in zip(bem, fixed))
+            r = dict(bem[0], wall=statistics.median(b["wall"] for b in bem),
+                     peak_mb=max(b["peak_mb"] for b in bem))
+            x = dict(fixed[0], wall=statistics.median(x["wall"] for x in fixed))
+            overhead = f"{statistics.median(ratios):.2f}" + (
+                f" ({ratios[0]:.2f}–{ratios[-1]:.2f})" if len(ratios) > 1 else "")
             row = dict(N=N, particles=r["particles"], fit=f["wall"], fit_peak=f["peak_mb"], run=r["wall"],
                        run_peak=r["peak_mb"], steps=r["steps"], jac=r["jacobians"], events=r["events"],
                        fixed=x["wall"], fixed_steps=x["steps"], fixed_jac=x["jacobians"])
@@ -111,7 +131,7 @@ def main(argv=None) -> int:
                   f"| {split} | {f['peak_mb']:.0f} | {f['blocks']} | {f['modes']} | {r['wall']:.1f} | "
                   f"{r['peak_mb']:.0f} | {r['steps']} | {r['jacobians']} / {r['factorizations']} | {r['events']} | "
                   f"{x['wall']:.1f} | {x['steps']} | {x['jacobians']} / {x['factorizations']} | "
-                  f"{r['wall'] / x['wall']:.2f} | {r['balance']:.1e} |", flush=True)
+                  f"{overhead} | {r['balance']:.1e} |", flush=True)
     if len(rows) >= 2:
         p = [r["particles"] for r in rows]
         print()
