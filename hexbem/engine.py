@@ -230,6 +230,14 @@ class Engine:
     def __exit__(self, *exc):
         self.close()
 
+    def start(self) -> "Engine":
+        """Start the executor now rather than at the first submitted variant (the Dask client and, without a
+        scheduler address, the local cluster; nothing for the serial executor), so that its start-up can be
+        timed or failed apart from the runs. :meth:`run` then leaves it open: close it with :meth:`close`."""
+        if self.executor == "dask":
+            self._client()
+        return self
+
     def close(self):
         """Close the Dask client (and the local cluster this engine started), if any."""
         if self._dask is not None:

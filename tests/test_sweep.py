@@ -56,7 +56,12 @@ def swept(tmp_path_factory):
     todo = variants(case, spec)
     engine = Engine(d / "sweeps" / "small" / "runs", store=d / "kernels", workers=2)
     engine.prepare(todo)
+    # Started beforehand (as validation/bench_sweep.py does, to time it): run then leaves it open.
+    workers = len(engine.start()._client().scheduler_info()["workers"])
     records = engine.run(todo)
+    left_open = engine._dask is not None
+    engine.close()
+    assert (workers, left_open, engine._dask) == (2, True, None)
     return d, spec, todo, engine, records
 
 

@@ -5,11 +5,18 @@
 
 The variants are ``--variants`` seeds of the case (bem, recursive far field) to ``--t-end``. Each
 configuration starts from an empty far-field store, so the table also shows how often the far field was
-computed (target: once per sweep). Printed: variants per minute; the engine's overhead, i.e. the sweep's
-wall time minus the variants' own run time spread over the workers, per variant, relative to a
-variant's mean run time, split into the idle tail (workers waiting for the last variants, from the results
-files' finishing times) and the rest, scheduling and IO (target ≤ 2 %); and the speed-up of two workers
-over one (target ≥ 1.8; validation/bench_contention.py measures the ceiling two processes reach here).
+computed (target: once per sweep). Printed: variants per minute, and the engine's overhead: the sweep's wall
+time minus the fit and the variants' own run time (timed inside the workers) spread over the workers, per
+variant, relative to a variant's mean run time. It splits into
+
+* what a sweep pays once, whatever its number of variants: the local cluster's start and close, and each
+  worker's warm-up before its first variant (the worker imports hexbem, Dask sends the first task);
+* the idle tail: workers waiting once the last variants have started;
+* the time between two variants on a worker, the scheduling and IO of one variant (target ≤ 2 %).
+
+The variants' start and end times come from their records (written as each finishes, with its run time),
+chained per worker. Also printed: the speed-up of two workers over one (target ≥ 1.8;
+validation/bench_contention.py measures the ceiling two processes reach here).
 
 This VM's speed drifts by 10–20 % over minutes, more than the effect measured. With ``--repeat R`` the
 one- and two-worker sweeps run R times, interleaved in the order 1, 2, 2, 1, 1, 2, … (an ABBA design, which
@@ -45,20 +52,46 @@ def sweep_run(case, spec, workers: int, work: Path, tag: str = "") -> dict:
     start = time.perf_counter()
     engine.prepare(todo)
     fit = time.perf_counter() - start
-    records = engine.run(todo)
+    # The cluster's start (processes spawned, the scheduler up) and close are once per sweep, whatever the
+    # number of variants: timed apart from the variants.
+    mark = time.perf_counter()
+    engine.start()
+    once = time.perf_counter() - mark
+    ready = time.time()
+    try:
+        records = engine.run(todo)
+    finally:
+        mark = time.perf_counter()
+        engine.close()
+        once += time.perf_counter() - mark
     wall = time.perf_counter() - start
     runs = sum(r.wall for r in records)
-    per_variant = runs / len(records)
-    overhead = (wall - fit - runs / workers) / len(records)
-    # The idle tail: once the last variant has started, the other workers finish theirs and wait. Each
-    # variant's results file is written when it finishes, so the last ``workers`` finishing times give it:
-    # every other worker idles from its last finish to the final one.
-    done = sorted(engine.path(v).stat().st_mtime for v in todo)
-    tail = sum(done[-1] - t for t in done[len(done) - workers:-1])
-    tail_share = tail / workers / len(records) / per_variant
+    n = len(records)
+    per_variant = runs / n
+    overhead = (wall - fit - runs / workers) / n
+    # Each variant's record is written as it finishes and holds its run time (timed inside the worker), so
+    # its file's mtime and that give when it ran. Chained per worker (a variant follows the worker that became
+    # free last before it started), the gaps are the engine's time outside the runs: before a worker's first
+    # variant, its warm-up (the worker imports hexbem and Dask sends it the first task: once per worker), and
+    # between two variants, the scheduling and IO of one variant.
+    spans = sorted((engine.path(v).with_suffix(".json").stat().st_mtime - r.wall,
+                    engine.path(v).with_suffix(".json").stat().st_mtime) for v, r in zip(todo, records))
+    free = [ready] * workers
+    first, between = [], []
+    for begin, end in spans:
+        j = max((k for k in range(workers) if free[k] <= begin + 0.05), key=lambda k: free[k],
+                default=min(range(workers), key=lambda k: free[k]))
+        (first if free[j] == ready else between).append(max(begin - free[j], 0.0))
+        free[j] = end
+    # The idle tail: once the last variant has started, the other workers finish theirs and wait.
+    done = sorted(free)
+    tail = sum(done[-1] - t for t in done[:-1])
     return {"config": f"hexbem sweep, {workers} worker{'s' if workers > 1 else ''}", "wall": wall, "fit": fit,
-            "per_minute": 60 * len(records) / wall, "run": per_variant, "overhead": overhead / per_variant,
-            "tail": tail_share, "far_fields": engine.far_fields_computed, "ok": sum(r.status == "ok" for r in records)}
+            "once": once, "warm_up": statistics.mean(first) if first else float("nan"),
+            "between": statistics.mean(between) if between else float("nan"),
+            "per_minute": 60 * n / wall, "run": per_variant, "overhead": overhead / per_variant,
+            "tail": tail / workers / n / per_variant, "far_fields": engine.far_fields_computed,
+            "ok": sum(r.status == "ok" for r in records)}
 
 
 def loop_run(case, spec, work: Path) -> dict:
@@ -73,7 +106,8 @@ def loop_run(case, spec, work: Path) -> dict:
     n = spec.size
     far_fields = len(list((work / "store-loop").rglob("*.nc")))
     return {"config": "loop of hexbem run (1 process at a time)", "wall": wall, "fit": float("nan"),
-            "per_minute": 60 * n / wall, "run": float("nan"), "overhead": float("nan"), "tail": float("nan"),
+            "once": float("nan"), "warm_up": float("nan"), "between": float("nan"), "per_minute": 60 * n / wall, "run": float("nan"), "overhead": float("nan"),
+            "tail": float("nan"),
             "far_fields": far_fields,
             "ok": n}
 
@@ -114,12 +148,15 @@ def main(argv=None) -> int:
           f"Python {platform.python_version()}; load before {os.getloadavg()[0]:.2f}")
     print(f"# command: python validation/bench_sweep.py --variants {args.variants} --t-end {args.t_end:g}"
           + (" --no-loop" if args.no_loop else "") + (f" --repeat {args.repeat}" if args.repeat > 1 else ""))
-    print("| configuration | wall (s) | far-field fit (s) | variants / min | run per variant (s) | overhead / run | "
-          "of which idle tail | scheduler and IO / run | far fields computed | ok |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print("| configuration | wall (s) | far-field fit (s) | cluster start and close (s) | worker warm-up (s) | "
+          "variants / min | run per variant (s) | overhead / run | of which once per sweep | idle tail | "
+          "between variants: scheduling and IO / run | far fields computed | ok |")
+    print("| --- " * 13 + "|")
     for r in rows:
-        print(f"| {r['config']} | {r['wall']:.1f} | {r['fit']:.1f} | {r['per_minute']:.2f} | {r['run']:.2f} | "
-              f"{100 * r['overhead']:.1f} % | {100 * r['tail']:.1f} % | {100 * (r['overhead'] - r['tail']):.1f} % | "
+        share = (r["once"] + r["warm_up"]) / len(seeds[:args.variants]) / r["run"]
+        print(f"| {r['config']} | {r['wall']:.1f} | {r['fit']:.1f} | {r['once']:.1f} | {r['warm_up']:.1f} | "
+              f"{r['per_minute']:.2f} | {r['run']:.2f} | {100 * r['overhead']:.1f} % | {100 * share:.1f} % | "
+              f"{100 * r['tail']:.1f} % | {1e3 * r['between']:.0f} ms = {100 * r['between'] / r['run']:.2f} % | "
               f"{r['far_fields']} | {r['ok']} |")
     one, two = rows[0], rows[1]
     if args.repeat == 1:
