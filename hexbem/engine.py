@@ -166,7 +166,9 @@ class Engine:
     """Run variants into ``runs_dir`` (see the module docstring).
 
     ``executor`` "dask" (``workers`` local processes, or ``scheduler`` an address) or "serial"; ``store`` the
-    far-field store; ``progress`` a callable ``(done, total, note)`` or None.
+    far-field store; ``progress`` a callable ``(done, total, note)`` or None; ``code`` the code version in the
+    variants' names (default :func:`hexbem.codeversion.code_version`, hashed once here: hashing the sources
+    takes 0.2 s, and per variant name it had added 3 s before a sweep of 16 variants started).
     """
 
     def __init__(self, runs_dir, store=None, executor: str = "dask", workers: int | None = None,
@@ -179,6 +181,10 @@ class Engine:
         self.store = None if store is None else str(store)
         self.executor, self.workers, self.scheduler = executor, workers, scheduler
         self.progress = progress
+        if code is None:
+            from .codeversion import code_version
+
+            code = code_version()
         self.code = code
         self.far_fields_computed = 0
         self._dask = None            # (client, cluster or None) once started

@@ -101,6 +101,23 @@ def test_a_bad_sweep_file_through_the_cli_runs_nothing(tmp_path):
     assert not (d / "sweeps").exists()
 
 
+def test_the_engine_hashes_the_code_once(tmp_path, monkeypatch):
+    # A variant's name holds the code version; hashing the sources takes 0.2 s, so the engine does it once
+    # and not per variant (it had added 3 s before a 16-variant sweep started).
+    from hexbem import codeversion
+
+    calls = []
+    real = codeversion.code_version
+    monkeypatch.setattr(codeversion, "code_version", lambda *a: calls.append(a) or real(*a))
+    d = _case(tmp_path)
+    case, spec = load_sweep(d)
+    todo = variants(case, spec)
+    engine = Engine(d / "runs", executor="serial")
+    names = [engine.name(v) for v in todo] + [engine.path(v).stem for v in todo]
+    assert len(calls) == 1 and len(set(names)) == len(todo)
+    assert names[0] == Engine(d / "runs", executor="serial", code=real()).name(todo[0])
+
+
 def test_ranges_and_zip():
     spec = parse_sweep(tomllib.loads('[sweep]\ncombine = "zip"\n[vary]\n"load.amplitude" = {start = 1e6, stop = '
                                     '2.5e6, step = 5e5}\n"lattice.seed" = [4, 5, 6]\n'))
