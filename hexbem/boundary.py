@@ -121,6 +121,16 @@ def far_field_masses(N: int, medium=None) -> np.ndarray:
     return build_lattice(_check_N(N)).far_mass_gamma
 
 
+def inverse_far_mass(N: int, medium=None) -> np.ndarray:
+    """M_F⁻¹ per Γ dof (1/far-field mass, interleaved x, z; of a layered ``medium`` its layers' far-field masses):
+    β̇(0) = diag of it (hexbem.conventions §4), the total mass of the far field's spectral measure.
+
+    >>> inverse_far_mass(1).round(12).tolist()
+    [3.0, 3.0, 1.5, 1.5, 1.5, 1.5, 3.0, 3.0]
+    """
+    return np.repeat(1.0 / far_field_masses(N, medium), 2)
+
+
 @dataclass
 class InterfaceSolution:
     """Undamped Γ quantities at one w: g_u0 = G0(w) on Γ, g_R0 = R0(w), χ0, β0, and the quadrature used."""

@@ -10,7 +10,7 @@ the same far field.
 Where
 -----
 The store root is, in this order: the ``store`` argument of every function here (and of
-:func:`hexbem.modal.modal_fit_for_case` and :func:`hexbem.kernel.kernel_for_case`), the environment
+:func:`hexbem.modalstore.modal_fit_for_case` and :func:`hexbem.kernelstore.kernel_for_case`), the environment
 variable :data:`ENV_VAR` (``HEXBEM_CACHE_DIR``), or the user cache directory
 ``platformdirs.user_cache_dir("hexbem")`` (``~/.cache/hexbem`` on Linux, honouring ``XDG_CACHE_HOME``).
 Every function takes the root as an argument so that a sweep can keep its own store (e.g.
@@ -86,7 +86,7 @@ import re
 import warnings
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Callable, Iterator
+from typing import Callable, Iterator, Mapping
 
 import numpy as np
 
@@ -211,6 +211,27 @@ def locked(kind: str, N: int, key: str, store=None, *, shared: bool = False) -> 
 # ---------------------------------------------------------------------------------------------
 # Integrity: checksummed netCDF
 # ---------------------------------------------------------------------------------------------
+
+def json_text(obj) -> str:
+    """JSON text (keys sorted) of an entry's metadata for a netCDF attribute: numpy scalars and arrays as numbers
+    and lists, mappings as objects, complex numbers as [re, im], anything else by its ``str``.
+
+    >>> json_text({"b": np.float64(0.5), "a": np.arange(2), "s": 1 + 2j})
+    '{"a": [0, 1], "b": 0.5, "s": [1.0, 2.0]}'
+    """
+    def default(o):
+        if isinstance(o, np.generic):
+            return o.item()
+        if isinstance(o, np.ndarray):
+            return o.tolist()
+        if isinstance(o, complex):
+            return [o.real, o.imag]
+        if isinstance(o, Mapping):
+            return dict(o)
+        return str(o)
+
+    return json.dumps(obj, default=default, sort_keys=True)
+
 
 def _plain(value):
     """An attribute as netCDF gives it back (bool → int, None → "none", numpy → Python), for hashing."""

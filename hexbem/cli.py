@@ -234,11 +234,11 @@ def _kernel(args) -> int:
     start = time.perf_counter()
     try:
         if modal:
-            from .modal import modal_fit_for_case
+            from .modalstore import modal_fit_for_case
 
             result = modal_fit_for_case(case, progress=progress)
         else:
-            from .kernel import kernel_for_case
+            from .kernelstore import kernel_for_case
 
             result = kernel_for_case(case, progress=progress)
     except ValueError as exc:

@@ -96,7 +96,7 @@ for t_window = 100 used to t = 200 is off by 9e-4: the window is a hard limit, n
 
 The table's times predate changes that leave the fit itself unchanged to rounding (β̈ of N = 24,
 t_window = 200 agrees with the older code's to 4e-14): the recurrence's QRs by CholeskyQR2
-(:func:`_cholesky_qr2`), an estimate that forms each parity's G(t) once, packed by symmetry
+(:func:`hexbem.lanczos._cholesky_qr2`), an estimate that forms each parity's G(t) once, packed by symmetry
 (:func:`_parity_gram_series`), the eigen-solve by Householder reduction and QL (:mod:`hexbem.bandeig`) and the
 parities' recurrences side by side. Measured in ``validation/bench_scale.py`` (README "Scale") at
 t_window = 200, Lanczos / eigen / estimate: N = 24 10.5 / 9.3 / 10.6 s (33 s, 740 MB), N = 48 45 / 113 / 44 s
@@ -126,16 +126,8 @@ Measured (N = 4, t_window = 200, against :func:`hexbem.layeredkernel.compute_lay
   scaled by :func:`medium_speed` (here 2: 184 blocks for t = 200, conservative by ~15 %).
 
 A thin layer on a rigid base (a few rows under Γ) makes some new Lanczos directions dependent on the
-earlier ones to rounding (|diag R| ~ 1e-11): they are dropped (deflation, :data:`DEFLATION_TOL`) and the
+earlier ones to rounding (|diag R| ~ 1e-11): they are dropped (deflation, :data:`hexbem.lanczos.DEFLATION_TOL`) and the
 later blocks are smaller; ``info["deflated_directions"]`` counts them. The half-plane never deflates.
-
-Storage and reuse
------------------
-:func:`modal_fit_for_case` keeps fits in the far-field store (:mod:`hexbem.cache`), shared by every case
-directory and process, keyed by :func:`modal_hash` (N, ζ, tol, check grid, code version — not the
-window). The fit for a window T serves every request T' ≤ T (:meth:`ModalFit.serves`: the quadrature
-is accurate on its whole window; measured in tests/test_cache.py), so ``hexbem run --t-end 50`` then
-``--t-end 30`` fits once, and a longer request fits anew and replaces the shorter fit.
 
 Units: everything is dimensionless (hexbem.conventions §1). Paper: Eqs. (7)–(8) define β, Eqs. (44)–(46) the
 boundary equation that :class:`~hexbem.convolution.ModalConvolution` evaluates with (1).
@@ -152,38 +144,31 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-import threading
 import time as _time
-from concurrent.futures import FIRST_COMPLETED, ThreadPoolExecutor, wait
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from functools import partial
-from pathlib import Path
 from typing import Callable, Mapping
 
 import numpy as np
-import scipy.linalg as sla
-import scipy.sparse as sp
-from threadpoolctl import threadpool_limits
 
 from . import __version__
 from . import bandeig
 from . import geometry as geo
 from . import greens as gr
-from .farfield import far_field_patch, layered_far_field_patch
+from .boundary import inverse_far_mass
+from .lanczos import LanczosCoefficients, lanczos_coefficients, parity_bases
+from .threads import on_threads
 
 __all__ = [
     "MODAL_CODE_VERSION", "BLOCK_DELTA", "check_points", "ModalFit", "LanczosCoefficients", "modal_fit",
     "lanczos_coefficients", "gauss_quadrature", "parity_bases", "blocks_for_window", "modal_series",
-    "modal_compliance", "modal_kernels", "modal_hash", "save_modal_fit", "load_modal_fit", "modal_store_path",
-    "modal_fit_for_case", "inverse_far_mass", "medium_speed", "check_proportional",
+    "modal_compliance", "modal_kernels", "modal_hash", "inverse_far_mass", "medium_speed", "check_proportional",
 ]
 
 #: Bumped whenever the numerics of the fit change (part of :func:`modal_hash`).
 MODAL_CODE_VERSION = "modal-1 (block Lanczos Gauss quadrature, parity split, k vs k-4 estimate)"
 #: Blocks between the fit and the coarser quadrature it is judged against.
 BLOCK_DELTA = 4
-#: A new Lanczos direction with a QR diagonal below this (the operator's scale is O(1)) is dependent: dropped.
-DEFLATION_TOL = 1e-10
 
 
 def check_points(zeta: float, t_window: float) -> np.ndarray:
@@ -205,293 +190,6 @@ def check_points(zeta: float, t_window: float) -> np.ndarray:
         if lo < 1.6:
             pts += [1j * y for y in np.linspace(lo, 1.6, 5)]
     return np.asarray(pts, dtype=complex)
-
-
-def inverse_far_mass(N: int, medium=None) -> np.ndarray:
-    """M_F⁻¹ per Γ dof (interleaved x, z), the measure's total mass (as :func:`hexbem.kernel.inverse_far_mass`;
-    of a layered ``medium``, :class:`hexbem.layers.Layering`, its layers' far-field masses)."""
-    from .boundary import far_field_masses
-
-    return np.repeat(1.0 / far_field_masses(N, medium), 2)
-
-
-# ---------------------------------------------------------------------------------------------
-# The expensive part: block Lanczos recurrence of the far field from Γ, per mirror parity
-# ---------------------------------------------------------------------------------------------
-
-def parity_bases(N: int):
-    """Orthonormal bases (n, n_s) and (n, n_a) of the Γ dofs symmetric and antisymmetric under x → −x.
-
-    The mirror maps Γ particle i to 3N − i (canonical order), x to −x and z to z. Symmetric vectors
-    have u_x antisymmetric and u_z symmetric in i; for even N the middle particle (0, N) gives its z
-    to the symmetric and its x to the antisymmetric basis.
-
-    >>> S, A = parity_bases(2)
-    >>> S.shape, A.shape, bool(np.allclose(S @ S.T + A @ A.T, np.eye(14)))
-    ((14, 7), (14, 7), True)
-    """
-    N = geo._check_dimension(N)
-    J = 3 * N + 1
-    n = 2 * J
-    sym, anti = [], []
-    r = 1 / math.sqrt(2)
-    for i in range(J):
-        j = 3 * N - i
-        if i > j:
-            continue
-        for c, sign_sym in ((0, -1.0), (1, 1.0)):
-            if i == j:
-                e = np.zeros(n)
-                e[2 * i + c] = 1.0
-                (sym if c == 1 else anti).append(e)
-                continue
-            a = np.zeros(n)
-            a[2 * i + c], a[2 * j + c] = r, r * sign_sym
-            b = np.zeros(n)
-            b[2 * i + c], b[2 * j + c] = r, -r * sign_sym
-            sym.append(a)
-            anti.append(b)
-    return np.array(sym).T, np.array(anti).T
-
-
-@dataclass(frozen=True, eq=False)
-class LanczosCoefficients:
-    """Block Lanczos recurrence A Q_j = Q_{j−1} B_{j−1}ᵀ + Q_j A_j + Q_{j+1} B_j of one mirror parity.
-
-    ``diag`` (k arrays b_j × b_j) are the symmetric A_j, ``sub`` (k−1 arrays b_{j+1} × b_j) the B_j
-    (upper triangular while no direction deflates), ``basis`` (n, b_0) the parity's Γ basis (starting
-    block E_Γ·basis), ``scale`` (n,) = M_F^{-1/2} per dof. The first k blocks are those of the far field
-    (the patch's fixed edge is beyond their reach). Block sizes stay b_0 = n/2 for the half-plane; a thin
-    layer on a rigid base can make the Krylov space grow by fewer directions (``deflated`` counts them).
-    """
-
-    N: int
-    parity: str
-    diag: np.ndarray
-    sub: np.ndarray
-    basis: np.ndarray
-    scale: np.ndarray
-    seconds: float
-    min_subdiagonal: float
-    deflated: int = 0
-
-    @property
-    def blocks(self) -> int:
-        return len(self.diag)
-
-
-def _hop_levels(K, n: int) -> np.ndarray:
-    """Graph distance (in couplings of K) of every dof from the first n (the Γ dofs)."""
-    pattern = (abs(K) > 0).astype(np.int8).tocsr()
-    level = np.full(K.shape[0], -1, dtype=np.int64)
-    level[:n] = 0
-    frontier = np.zeros(K.shape[0], dtype=np.int8)
-    frontier[:n] = 1
-    lvl = 0
-    while frontier.any():
-        lvl += 1
-        reach = (pattern @ frontier) > 0
-        new = reach & (level < 0)
-        level[new] = lvl
-        frontier = new.astype(np.int8)
-    level[level < 0] = lvl + 1                                 # unreachable (none expected)
-    return level
-
-
-def _cholesky_qr2(W):
-    """W = Q R with orthonormal Q and upper triangular R of positive diagonal (the unique QR), by CholeskyQR2.
-
-    Two passes of Q ← Q R_k⁻¹, R_kᵀ R_k = QᵀQ (Yamamoto, Nakatsukasa, Yanagisawa & Fukaya 2015): level-3 BLAS
-    only, orthogonal to rounding while cond(W) ≲ u^{-1/2}. Measured at N = 24 (101 blocks, tall blocks of
-    up to ~10⁵ rows and 73 columns): the recurrence's QRs took 22 of its 43 s with Householder
-    (``numpy.linalg.qr``). Returns ``(None, None)`` when W is too ill-conditioned for it (the first pass leaves
-    QᵀQ off the identity by more than 1e-4, i.e. cond(W) ≳ 10⁶, or its Cholesky fails): the caller then
-    uses Householder QR.
-    """
-    Q, R = W, None
-    for sweep in range(2):
-        G = Q.T @ Q
-        if sweep == 1 and np.abs(G - np.eye(G.shape[0])).max() > 1e-4:
-            return None, None
-        try:
-            Rk = np.linalg.cholesky(G).T
-        except np.linalg.LinAlgError:
-            return None, None
-        # Q Rk⁻¹ as one GEMM with the small triangular inverse (a TRSM on the tall Q took 3× as long)
-        Q = Q @ sla.solve_triangular(Rk, np.eye(Rk.shape[0]), check_finite=False)
-        R = Rk if R is None else Rk @ R
-    return Q, R
-
-
-def _block_lanczos(A, levels_cum, Q0, k, on_block=None, stop=None):
-    """k blocks of the block Lanczos recurrence of the symmetric sparse A from the orthonormal Q0.
-
-    Vectors of block j are supported on the dofs within j hops of Γ (the first ``levels_cum[j]``
-    rows, dofs sorted by level), so every product works on that prefix only. Each new block is
-    reorthogonalised once more against the two previous ones (local reorthogonalisation). A new block
-    whose QR has a diagonal below :data:`DEFLATION_TOL` is re-factorised with column pivoting and its
-    (numerically) dependent directions are dropped: the next blocks are smaller (deflation).
-    ``on_block(j)`` is called after block j (1-based); if the :class:`threading.Event` ``stop`` is set, the
-    recurrence gives up before the next block (:class:`_Stopped`). Returns ``(diag, sub, min_sub, deflated)``.
-    """
-    D, b = Q0.shape
-    top = len(levels_cum) - 1
-    Q = Q0.copy()
-    Qp = np.zeros((D, 0))
-    Bp = np.zeros((b, 0))
-    diag, sub = [], []
-    min_sub = np.inf
-    deflated = 0
-    for j in range(k):
-        if stop is not None and stop.is_set():
-            raise _Stopped
-        c = levels_cum[min(j, top)]
-        r = levels_cum[min(j + 1, top)]
-        W = A[:r, :c] @ Q[:c]
-        W -= Qp[:r] @ Bp.T
-        Aj = Q[:r].T @ W
-        Aj = 0.5 * (Aj + Aj.T)
-        W -= Q[:r] @ Aj
-        W -= Q[:r] @ (Q[:r].T @ W)
-        W -= Qp[:r] @ (Qp[:r].T @ W)
-        diag.append(Aj)
-        if on_block is not None:
-            on_block(j + 1)
-        if j == k - 1:
-            break
-        Qn, R = _cholesky_qr2(W)
-        if Qn is None:
-            Qn, R = np.linalg.qr(W)
-            # A sign convention that makes B_j's diagonal positive (unique QR), as CholeskyQR's.
-            sgn = np.where(np.diag(R) < 0, -1.0, 1.0)
-            Qn, R = Qn * sgn, sgn[:, None] * R
-        if np.abs(np.diag(R)).min() < DEFLATION_TOL:
-            Qn, R, piv = sla.qr(W, mode="economic", pivoting=True)
-            keep = int(np.count_nonzero(np.abs(np.diag(R)) >= DEFLATION_TOL))
-            if keep == 0:
-                raise RuntimeError(f"block Lanczos: the Krylov space of the far field from Γ is exhausted at "
-                                   f"block {j + 1}; the far field should be unbounded")
-            deflated += R.shape[1] - keep
-            strength = np.abs(np.diag(R))[:keep]
-            B = np.empty((keep, R.shape[1]))
-            B[:, piv] = R[:keep]                               # W = Qn[:, :keep] B up to the dropped directions
-            Qn, R = Qn[:, :keep], B
-        else:
-            strength = np.abs(np.diag(R))
-        min_sub = min(min_sub, float(strength.min()))
-        sub.append(R)
-        Qp, Bp = Q, R
-        Q = np.zeros((D, Qn.shape[1]))
-        Q[:r] = Qn
-    return tuple(diag), tuple(sub), min_sub, deflated
-
-
-#: (N, medium) → the coefficients with the most blocks computed so far in this process (ζ-independent).
-_CACHE: dict = {}
-
-
-def _compute_lanczos(N: int, blocks: int, progress=None, medium=None):
-    t0 = _time.perf_counter()
-    if medium is None:
-        K, m, n = far_field_patch(N, N + blocks + 2)
-    else:
-        # The undamped operator K0 of the correspondence principle (every layer's C_e/K_e equal, checked by
-        # the caller): C = 2ζ′K0 is left out as the half-plane's 2ζK0 is.
-        K, _, m, n = layered_far_field_patch(N, N + blocks + 2, medium)
-    levels = _hop_levels(K, n)
-    order = np.argsort(levels, kind="stable")                  # Γ dofs (level 0) stay first, in order
-    cum = np.searchsorted(levels[order], np.arange(levels.max() + 1), side="right")
-    d = 1.0 / np.sqrt(m[order])
-    A = (sp.diags(d) @ K.tocsr()[order][:, order] @ sp.diags(d)).tocsr()
-    bases = parity_bases(N)
-    done = [0] * len(bases)
-    stop = threading.Event()
-
-    def recurrence(i):
-        Q0 = np.zeros((K.shape[0], bases[i].shape[1]))
-        Q0[:n] = bases[i]
-        return _block_lanczos(A, cum, Q0, blocks, on_block=lambda j: done.__setitem__(i, j), stop=stop)
-
-    reported = [0]
-
-    def poll():
-        if progress is not None and sum(done) > reported[0]:
-            reported[0] = sum(done)
-            progress(reported[0], len(bases) * blocks)
-
-    # The parities' recurrences are independent: one thread each, with one BLAS thread each. Their products
-    # are tall and skinny (~10⁵ × b by b × b); measured at N = 24, 101 blocks: 12 s on two threads so, 26 s one
-    # after the other with one BLAS thread, and 34 s one after the other with BLAS on both cores.
-    with threadpool_limits(limits=1, user_api="blas"):
-        out = _on_threads([partial(recurrence, i) for i in range(len(bases))], poll=poll, stop=stop)
-    poll()
-    seconds = _time.perf_counter() - t0
-    scale = np.sqrt(inverse_far_mass(N, medium))
-    return tuple(LanczosCoefficients(N, p, dg, sb, bs, scale, seconds, ms, df)
-                 for p, bs, (dg, sb, ms, df) in zip(("symmetric", "antisymmetric"), bases, out))
-
-
-class _Stopped(Exception):
-    """A Lanczos recurrence on a worker thread gave up because the calling thread stopped waiting for it."""
-
-
-def _on_threads(jobs, workers: int = 2, poll=None, on_done=None, stop=None):
-    """The results of the callables ``jobs`` (in their order), run on up to ``workers`` threads.
-
-    The calling thread waits, calling ``poll()`` about every 0.2 s and ``on_done()`` as each job finishes, so
-    that progress is reported from it only. If it is interrupted (Ctrl-C) or a job fails, the jobs not yet
-    started are cancelled and the :class:`threading.Event` ``stop`` is set for running jobs that check it;
-    the exception is raised at once, without waiting for them.
-    """
-    results = [None] * len(jobs)
-    pool = ThreadPoolExecutor(max_workers=max(1, min(workers, len(jobs))))
-    futures = {pool.submit(job): i for i, job in enumerate(jobs)}
-    try:
-        pending = set(futures)
-        while pending:
-            finished, pending = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
-            for f in finished:
-                results[futures[f]] = f.result()
-                if on_done is not None:
-                    on_done()
-            if poll is not None:
-                poll()
-    except BaseException:
-        if stop is not None:
-            stop.set()
-        pool.shutdown(wait=False, cancel_futures=True)
-        raise
-    pool.shutdown()
-    return results
-
-
-def lanczos_coefficients(N: int, blocks: int, progress: Callable[[int, int], None] | None = None,
-                         medium=None):
-    """The first ``blocks`` blocks of the far field's block Lanczos recurrence from Γ, both parities.
-
-    Returns ``(symmetric, antisymmetric)`` :class:`LanczosCoefficients`. Independent of ζ: one
-    computation serves every damping ratio, window and tolerance (kept in memory per N and medium; a
-    request for fewer blocks than already computed reuses the prefix). ``progress(done, total)``, from the
-    calling thread, as blocks of the two parities complete (about every 0.2 s; total = 2·blocks). ``medium``:
-    a layered far field (:class:`hexbem.layers.Layering`, its undamped operator; the mirror symmetry holds for
-    horizontal layers), None for the half-plane.
-
-    >>> s, a = lanczos_coefficients(1, 3)
-    >>> len(s.diag), s.diag[0].shape, len(a.sub), a.sub[0].shape, s.deflated
-    (3, (4, 4), 2, (4, 4), 0)
-    """
-    N = geo._check_dimension(N)
-    blocks = int(blocks)
-    if blocks < 1:
-        raise ValueError(f"blocks must be >= 1, got {blocks}")
-    have = _CACHE.get((N, medium))
-    if have is None or have[0].blocks < blocks:
-        have = _CACHE[(N, medium)] = _compute_lanczos(N, blocks, progress, medium)
-    return tuple(_prefix(c, blocks) for c in have)
-
-
-def _prefix(c: LanczosCoefficients, k: int) -> LanczosCoefficients:
-    return c if k == c.blocks else replace(c, diag=c.diag[:k], sub=c.sub[: k - 1])
 
 
 # ---------------------------------------------------------------------------------------------
@@ -788,8 +486,8 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
     ``error_t`` (β̈ of k against k − Δ blocks on the grid ``dt_check``) exceeds ``tol``, at most
     ``max_growth`` times (with ``blocks`` given: exactly that many, no growth). If the estimate still
     exceeds ``tol`` the result has ``reached`` False (this function does not refuse,
-    :func:`modal_fit_for_case` does). ``progress(done, total)`` is called as Lanczos blocks complete
-    (total = 2·blocks; not called when the recurrence is already in memory), then
+    :func:`hexbem.modalstore.modal_fit_for_case` does). ``progress(done, total)`` is called as Lanczos blocks
+    complete (total = 2·blocks; not called when the recurrence is already in memory), then
     ``progress(done, total, "eigen-solve")`` per eigen-decomposition of one parity's block Jacobi
     matrix (two per quadrature, at k and k − Δ blocks: about half of the fit's time at N = 48).
 
@@ -821,7 +519,7 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
 
         # The eigen-solves release the GIL (hexbem.bandeig): those of the two parities (and of the k and
         # k − Δ quadratures) run on two threads.
-        results = _on_threads([partial(_parity_quadrature, coeffs[i], kk) for kk, i in jobs], on_done=solved)
+        results = on_threads([partial(_parity_quadrature, coeffs[i], kk) for kk, i in jobs], on_done=solved)
         done = dict(zip(jobs, results))
         for kk in todo:
             cache[kk] = tuple(done[(kk, i)] for i in range(len(coeffs)))
@@ -881,7 +579,7 @@ def modal_fit(N: int, zeta: float | None = None, t_window: float = 100.0, tol: f
 
 
 # ---------------------------------------------------------------------------------------------
-# Storage: files and the far-field store (hexbem.cache)
+# The fit's identity (the far-field store's key, hexbem.modalstore)
 # ---------------------------------------------------------------------------------------------
 
 def modal_hash(N: int, zeta: float, tol: float, *, dt_check: float = 0.1, medium=None) -> str:
@@ -901,162 +599,3 @@ def modal_hash(N: int, zeta: float, tol: float, *, dt_check: float = 0.1, medium
     if medium is not None:
         doc["medium"] = medium.fingerprint()
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()
-
-
-def _jsonable(obj):
-    if isinstance(obj, Mapping):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, np.ndarray):
-        return [_jsonable(x) for x in obj.tolist()]
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(x) for x in obj]
-    if isinstance(obj, complex):
-        return [obj.real, obj.imag]
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
-    return obj
-
-
-#: info entries stored as variables on ``check_time`` (per check time) rather than in the JSON attribute.
-_HISTORIES = {"error_t_history": "estimated |beta_ddot_k - beta_ddot_(k-4)| per check time, max over entries, "
-                                 "relative to max |beta_ddot_k| over the window",
-              "beta_ddot_peak_history": "max |beta_ddot_k| over the entries per check time"}
-#: info entries that are not kept in a file (the origin and path of a loaded fit are where it was found).
-_NOT_STORED = ("hash", "origin", "path", "t_requested", "error_t_requested", *_HISTORIES)
-
-
-def _modal_dataset(fit: ModalFit):
-    import xarray as xr
-
-    from .results import REFERENCE
-
-    n = fit.vectors.shape[0]
-    parts = np.asarray(geo.interface(fit.N), dtype=np.int32)
-    data = {"poles": xr.Variable(("pole",), fit.poles, {"units": "1", "long_name": "pole lambda_q (frequency squared, undamped)"}),
-            "vectors": xr.Variable(("row", "pole"), fit.vectors,
-                                   {"units": "1", "long_name": "rank-one residue vector v_q on Gamma (canonical order)"})}
-    coords = {"row": ("row", np.arange(n, dtype=np.int32)),
-              "dof_m": ("row", np.repeat(parts[:, 0], 2)), "dof_n": ("row", np.repeat(parts[:, 1], 2)),
-              "dof_component": ("row", np.tile(np.array([0, 1], dtype=np.int8), n // 2))}
-    if all(fit.info.get(name) is not None for name in _HISTORIES):
-        hist = {name: np.asarray(fit.info[name], dtype=np.float64) for name in _HISTORIES}
-        dt_check = float(fit.info["dt_check"])
-        coords["check_time"] = ("check_time", dt_check * np.arange(1, len(hist["error_t_history"]) + 1),
-                                {"units": "1", "long_name": "check times of the error estimate"})
-        for name, long_name in _HISTORIES.items():
-            data[name] = xr.Variable(("check_time",), hist[name], {"units": "1", "long_name": long_name})
-    ds = xr.Dataset(data, coords=coords)
-    info = {k: v for k, v in fit.info.items() if k not in _NOT_STORED}
-    ds.attrs.update({
-        "title": f"hexbem modal far-field compliance on Gamma, N = {fit.N}",
-        "references": REFERENCE, "hexbem_version": __version__, "N": np.int32(fit.N), "zeta": fit.zeta,
-        "t_window": fit.t_window, "tol": fit.tol, "error_t": fit.error_t, "error_s": fit.error_s,
-        "blocks": np.int32(fit.blocks), "modal_hash": str(fit.info["hash"]),
-        "info": json.dumps(_jsonable(info)),
-    })
-    if fit.medium is not None:
-        ds.attrs["medium"] = json.dumps(fit.medium.fingerprint())
-    return ds
-
-
-def _fit_from_dataset(ds, path) -> ModalFit:
-    if "poles" not in ds or "modal_hash" not in ds.attrs:
-        raise ValueError(f"{path}: not a hexbem modal fit file")
-    info = json.loads(ds.attrs.get("info", "{}"))
-    for name in _HISTORIES:
-        if name in ds:
-            info[name] = np.asarray(ds[name].values, dtype=float)
-    info.update(hash=str(ds.attrs["modal_hash"]), path=str(path))
-    medium = None
-    if "medium" in ds.attrs:
-        from .layers import Layering
-
-        medium = Layering.from_fingerprint(json.loads(ds.attrs["medium"]))
-    return ModalFit(N=int(ds.attrs["N"]), zeta=float(ds.attrs["zeta"]), t_window=float(ds.attrs["t_window"]),
-                    tol=float(ds.attrs["tol"]), poles=np.asarray(ds.poles.values, dtype=float),
-                    vectors=np.ascontiguousarray(ds.vectors.values, dtype=float),
-                    error_t=float(ds.attrs["error_t"]), error_s=float(ds.attrs["error_s"]),
-                    blocks=int(ds.attrs["blocks"]), info=info, medium=medium)
-
-
-def save_modal_fit(fit: ModalFit, path) -> Path:
-    """Write a fit to netCDF (atomic, float64, with a checksum: :func:`hexbem.cache.write_checked`).
-
-    Variables ``poles`` (pole), ``vectors`` (row, pole) and, on ``check_time``, the per-time error
-    estimate ``error_t_history`` and ``beta_ddot_peak_history`` (what :meth:`ModalFit.error_t_within`
-    needs); attributes N, zeta, t_window, tol, error_t, error_s, blocks, ``modal_hash`` and ``info`` (JSON).
-    """
-    from . import cache
-
-    return cache.write_checked(_modal_dataset(fit), path)
-
-
-def load_modal_fit(path) -> ModalFit:
-    """Read a fit written by :func:`save_modal_fit`; raises :class:`hexbem.cache.DamagedEntry` (a ValueError)
-    if its checksum does not match (files written before checksums are read unverified)."""
-    from . import cache
-
-    return _fit_from_dataset(cache.read_checked(path, require=False), path)
-
-
-def _case_request(case, t_end):
-    """(N, ζ, window, tol, key) of a case's modal fit."""
-    N = case.lattice.N
-    zeta = float(case.medium.damping_ratio)
-    t_win = float(case.time.end if t_end is None else t_end)
-    tol = float(case.boundary.kernel_tolerance)
-    return N, zeta, t_win, tol, modal_hash(N, zeta, tol, medium=case.layering)
-
-
-def modal_store_path(case, t_end: float | None = None, store=None) -> Path | None:
-    """The store file that :func:`modal_fit_for_case` would try first for ``case`` (window ``t_end``, default
-    ``case.time.end``), or None if no stored fit is long enough (the next call fits).
-
-    By name only (:func:`hexbem.cache.serving_entry`); the file is verified when it is used.
-    """
-    from . import cache
-
-    N, _, t_win, _, key = _case_request(case, t_end)
-    return cache.serving_entry("modal", N, key, t_win, store)
-
-
-def modal_fit_for_case(case, t_end: float | None = None, progress=None, store=None) -> ModalFit:
-    """The modal fit of a ``bem`` case's far field (the half-plane, or its proportionally damped layered medium),
-    from the far-field store or fitted and stored.
-
-    N = ``case.lattice.N``, ζ = ``case.medium.damping_ratio``, window = ``t_end`` (default
-    ``case.time.end``), tol = ``case.boundary.kernel_tolerance``. The store (:mod:`hexbem.cache`; root
-    ``store``, default ``$HEXBEM_CACHE_DIR`` or the user cache directory) is shared by every case: the
-    shortest stored fit of the same :func:`modal_hash` whose window is ≥ the requested one and that
-    :meth:`~ModalFit.serves` it is reused; otherwise a fit for exactly this window is computed
-    (``progress`` as in :func:`modal_fit`) and stored — only if its estimate meets the tolerance — and
-    the shorter fits of the key are deleted. A fit found damaged is removed with a warning and replaced.
-
-    The returned fit keeps its own window (``t_window`` ≥ the request); ``info`` adds ``origin``
-    ("reused" or "computed"), ``path`` (the store file), ``t_requested`` and ``error_t_requested``
-    (:meth:`~ModalFit.error_t_within` the request).
-
-    Raises ``ValueError`` ("requested accuracy not reached …") when the fit does not meet the tolerance.
-    """
-    from . import cache
-
-    N, zeta, t_win, tol, key = _case_request(case, t_end)
-
-    def load(path):
-        fit = _fit_from_dataset(cache.read_checked(path), path)
-        cache.check_key(path, fit.info["hash"], key)
-        return fit
-
-    def compute():
-        fit = modal_fit(N, zeta, t_win, tol, progress=progress, medium=case.layering)
-        if not fit.reached:
-            raise ValueError(f"requested accuracy not reached: modal fit estimate {fit.error_t:.2e} > tolerance "
-                             f"{tol:.2e} (N = {N}, t_window = {t_win:g}, {fit.blocks} blocks); raise "
-                             "[boundary] kernel_tolerance")
-        return fit
-
-    fit, path, origin = cache.fetch("modal", N, key, t_win, load=load, compute=compute, save=save_modal_fit,
-                                    accept=lambda f: f.serves(t_win), store=store)
-    info = dict(fit.info)
-    info.update(origin=origin, path=str(path), t_requested=t_win, error_t_requested=fit.error_t_within(t_win))
-    return replace(fit, info=info)

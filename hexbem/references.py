@@ -138,10 +138,10 @@ def kernel_error(result: RunResult) -> tuple[float | None, str]:
     if b.far_field == "finite":
         return 0.0, f"exact modal kernel of the finite far field (N_F = {b.far_field_N}); rounding only"
     try:
-        from .kernel import kernel_for_case
+        from .kernelstore import kernel_for_case
 
         kr = kernel_for_case(case, t_end=float(result.ds.time.values[-1]))
-        return float(kr.error), "hexbem.kernel.kernel_for_case(case).error"
+        return float(kr.error), "hexbem.kernelstore.kernel_for_case(case).error"
     except Exception as exc:  # noqa: BLE001
         return None, f"not available ({type(exc).__name__}: {exc})"
 

@@ -134,10 +134,10 @@ def far_field_kernel(case, t_end: float | None = None, progress=None, store=None
     if b.kernel == "recursive":
         # The half-plane's compliance as damped oscillators (block Gauss quadrature of its Stieltjes
         # measure, hexbem.modal), accurate on the window (0, t_end]; fitted once per case and reused.
-        from .modal import modal_fit_for_case
+        from .modalstore import modal_fit_for_case
 
         return modal_fit_for_case(case, t_end=t_end, progress=progress, store=store).convolution()
-    from .kernel import kernel_for_case
+    from .kernelstore import kernel_for_case
 
     return kernel_for_case(case, progress=progress, t_end=t_end, store=store).kernel
 

@@ -2,7 +2,8 @@
 integrity, atomic writes and where the store is.
 
 Every test takes its own empty store (the fixture ``private_store`` of conftest.py) and counts the fits or
-kernel computations through a wrapper of :func:`hexbem.modal.modal_fit` / :func:`hexbem.kernel.compute_kernel`.
+kernel computations through a wrapper of :func:`hexbem.modal.modal_fit` / :func:`hexbem.kernel.compute_kernel`
+where the stores call them (hexbem.modalstore, hexbem.kernelstore).
 Far fields are N = 2 (or 1) with windows ≤ 20: a fit takes 0.1–0.2 s.
 """
 
@@ -20,7 +21,8 @@ import pytest
 
 from hexbem import cache
 from hexbem import kernel as K
-from hexbem import modal as hm
+from hexbem import kernelstore as KS
+from hexbem import modalstore as hm
 from hexbem.case import load_case
 
 ZETA = 0.2
@@ -115,10 +117,10 @@ def test_two_case_directories_share_one_entry(tmp_path, fits, private_store):
 def test_direct_kernel_reuse_across_cases(tmp_path, monkeypatch, private_store):
     calls = []
     real = K.compute_kernel
-    monkeypatch.setattr(K, "compute_kernel", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
+    monkeypatch.setattr(KS, "compute_kernel", lambda *a, **k: calls.append(a[2]) or real(*a, **k))
     a = load_case(make_case(tmp_path / "a", N=1, end=2.0, kernel="direct"))
     b = load_case(make_case(tmp_path / "b", N=1, end=1.0, kernel="direct"))
-    ka, kb = K.kernel_for_case(a), K.kernel_for_case(b)
+    ka, kb = KS.kernel_for_case(a), KS.kernel_for_case(b)
     assert (ka.params["origin"], kb.params["origin"]) == ("computed", "reused") and calls == [2.0]
     assert ka.params["path"] == kb.params["path"] and len(kb.kernel.beta) == 11
     np.testing.assert_array_equal(kb.kernel.beta_ddot, ka.kernel.beta_ddot[:11])
@@ -169,10 +171,10 @@ def test_damaged_entry_is_removed_and_recomputed_with_a_warning(tmp_path, fits, 
 
 def test_damaged_kernel_is_recomputed(tmp_path, private_store):
     case = load_case(make_case(tmp_path / "case", N=1, end=1.0, kernel="direct"))
-    good = K.kernel_for_case(case)
+    good = KS.kernel_for_case(case)
     _flip(Path(good.params["path"]), good.kernel.beta_ddot)
     with pytest.warns(RuntimeWarning, match="is damaged"):
-        again = K.kernel_for_case(case)
+        again = KS.kernel_for_case(case)
     assert again.params["origin"] == "computed"
     np.testing.assert_array_equal(again.kernel.beta_ddot, good.kernel.beta_ddot)
 
@@ -242,7 +244,7 @@ def test_store_root_from_argument_environment_or_user_cache(tmp_path, monkeypatc
 CHILD = textwrap.dedent("""
     import hashlib, json, sys, time
     from pathlib import Path
-    import hexbem.modal as hm
+    import hexbem.modalstore as hm
     from hexbem.case import load_case
 
     case_dir, ready, go = map(Path, sys.argv[1:4])

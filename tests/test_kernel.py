@@ -24,6 +24,7 @@ import pytest
 
 from hexbem import boundary as bd
 from hexbem import kernel as K
+from hexbem import kernelstore as KS
 from hexbem.case import parse_case
 from hexbem.farfield import finite_far_field_kernel
 
@@ -202,31 +203,31 @@ class Counter:
             self.calls.append((args, kwargs))
             return real(*args, **kwargs)
 
-        monkeypatch.setattr(K, "compute_kernel", counted)
+        monkeypatch.setattr(KS, "compute_kernel", counted)
 
 
 def test_kernel_for_case_reuses_and_recomputes(tmp_path, monkeypatch, private_store):
     count = Counter(monkeypatch)
     case = make_case(tmp_path)
-    a = K.kernel_for_case(case)
-    path = K.kernel_store_path(case)
+    a = KS.kernel_for_case(case)
+    path = KS.kernel_store_path(case)
     assert path.is_file() and path.parent == private_store / "kernel" and a.params["path"] == str(path)
     assert a.params["origin"] == "computed" and len(count.calls) == 1 and not (tmp_path / "kernels").exists()
-    b = K.kernel_for_case(case)
+    b = KS.kernel_for_case(case)
     assert b.params["origin"] == "reused" and len(count.calls) == 1
     np.testing.assert_array_equal(a.kernel.beta_ddot, b.kernel.beta_ddot)
     # a shorter run is served by slicing the stored kernel
-    c = K.kernel_for_case(case, t_end=1.0)
+    c = KS.kernel_for_case(case, t_end=1.0)
     assert c.params["origin"] == "reused" and len(c.kernel.beta) == 21 and len(count.calls) == 1
     np.testing.assert_array_equal(c.kernel.beta, a.kernel.beta[:21])
     # a longer one (which then replaces the shorter file), another ζ or another N recomputes
-    K.kernel_for_case(case, t_end=4.0)
-    assert len(count.calls) == 2 and not path.exists() and K.kernel_store_path(case).name.endswith("-T4.0.nc")
-    K.kernel_for_case(make_case(tmp_path, zeta=0.25, end=4.0))
+    KS.kernel_for_case(case, t_end=4.0)
+    assert len(count.calls) == 2 and not path.exists() and KS.kernel_store_path(case).name.endswith("-T4.0.nc")
+    KS.kernel_for_case(make_case(tmp_path, zeta=0.25, end=4.0))
     assert len(count.calls) == 3
-    d = K.kernel_for_case(make_case(tmp_path, zeta=0.25, end=4.0))
+    d = KS.kernel_for_case(make_case(tmp_path, zeta=0.25, end=4.0))
     assert d.params["origin"] == "reused" and len(count.calls) == 3
-    e = K.kernel_for_case(make_case(tmp_path, N=1, zeta=0.25, end=4.0))
+    e = KS.kernel_for_case(make_case(tmp_path, N=1, zeta=0.25, end=4.0))
     assert e.kernel.n == 8 and len(count.calls) == 4
     assert Path(e.params["path"]).name.startswith("kernel-N1-")
     assert len(list((private_store / "kernel").glob("*.nc"))) == 3
@@ -245,7 +246,7 @@ def test_hash_covers_parameters():
 def test_netcdf_round_trip(tmp_path, k2):
     import xarray as xr
 
-    path = K.save_kernel(k2, tmp_path / "k.nc")
+    path = KS.save_kernel(k2, tmp_path / "k.nc")
     with xr.open_dataset(path) as ds:
         for name in K.KERNELS:
             var = ds[name]
@@ -259,7 +260,7 @@ def test_netcdf_round_trip(tmp_path, k2):
         assert a["error"] == k2.error and a["error_beta"] == k2.errors["beta"]
         assert "windows" in a["method_params"] and a["Conventions"] == "CF-1.11"
         np.testing.assert_array_equal(ds["dof_m"].values[::2], [m for m, _ in bd.interface(2)])
-    back = K.load_kernel(path)
+    back = KS.load_kernel(path)
     for name in K.KERNELS:
         np.testing.assert_array_equal(getattr(back.kernel, name), getattr(k2.kernel, name))
         np.testing.assert_array_equal(back.error_history[name], k2.error_history[name])
@@ -272,8 +273,8 @@ def test_refuses_unattainable_tolerance(tmp_path, private_store):
     # when it no longer helps, and nothing is written.
     case = make_case(tmp_path, end=2.0, tol=1e-14)
     with pytest.raises(ValueError, match=r"requested accuracy not reached: estimated .* > tolerance 1\.00e-14"):
-        K.kernel_for_case(case)
-    assert K.kernel_store_path(case) is None and not list((private_store / "kernel").glob("*.nc"))
+        KS.kernel_for_case(case)
+    assert KS.kernel_store_path(case) is None and not list((private_store / "kernel").glob("*.nc"))
 
 
 def test_talbot_is_refused_with_reason():

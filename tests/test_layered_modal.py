@@ -20,7 +20,8 @@ import pytest
 from hexbem import boundary as bd
 from hexbem.layeredkernel import compute_layered_kernel
 from hexbem.layers import Layer, Layering
-from hexbem.modal import check_points, inverse_far_mass, load_modal_fit, modal_fit, modal_hash, save_modal_fit
+from hexbem.modal import check_points, inverse_far_mass, modal_fit, modal_hash
+from hexbem.modalstore import load_modal_fit, save_modal_fit
 
 PROP = Layering((Layer(2), Layer(4, density=2.0, stiffness=4.0, damping_ratio=0.2 * math.sqrt(2.0))), base="rigid")
 WINDOW = 30.0

@@ -13,8 +13,8 @@ import pytest
 from hexbem import boundary as bd
 from hexbem.case import load_case
 from hexbem.kernel import MomentSeries, compute_kernel, inverse_far_mass
-from hexbem.modal import (ModalFit, check_points, gauss_quadrature, lanczos_coefficients, load_modal_fit,
-                          modal_fit, modal_fit_for_case, modal_hash, modal_store_path, save_modal_fit)
+from hexbem.modal import ModalFit, check_points, gauss_quadrature, lanczos_coefficients, modal_fit, modal_hash
+from hexbem.modalstore import load_modal_fit, modal_fit_for_case, modal_store_path, save_modal_fit
 
 ZETA = 0.2
 WINDOW = 40.0
@@ -138,7 +138,7 @@ def test_fit_file_round_trip_and_case_reuse(tmp_path, fit2, monkeypatch, private
     (d / "case.toml").write_text('[lattice]\nN = 2\n[time]\nend = 12.0\n[boundary]\nkind = "bem"\n'
                                  'kernel = "recursive"\n[output]\nreceivers = [[0, 0]]\n')
     case = load_case(d)
-    import hexbem.modal as hm
+    import hexbem.modalstore as hm
 
     calls = []
     real = hm.modal_fit

@@ -682,7 +682,7 @@ def test_validate_parser():
 def test_variants_share_the_far_field_store(tmp_path, monkeypatch, private_store):
     # Two variants of a shipped case that differ in solver settings but not in their far field: the second run
     # reuses the first one's modal fit from the far-field store; nothing is linked or written beside the runs.
-    import hexbem.modal as hm
+    import hexbem.modalstore as hm
 
     calls = []
     real = hm.modal_fit

@@ -32,7 +32,7 @@ import scipy.sparse as sp  # noqa: E402
 import scipy.sparse.linalg as spla  # noqa: E402
 
 from hexbem.case import load_case  # noqa: E402
-from hexbem.modal import modal_fit_for_case  # noqa: E402
+from hexbem.modalstore import modal_fit_for_case  # noqa: E402
 from hexbem.simulation import build_dae  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]

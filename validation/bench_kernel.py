@@ -40,6 +40,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 from hexbem import kernel as K  # noqa: E402
+from hexbem import kernelstore as KS  # noqa: E402
 from hexbem.convolution import SampledKernel  # noqa: E402
 
 ZETA = 0.2
@@ -57,7 +58,7 @@ def run(N, t_end, tmpdir):
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     path = Path(tmpdir) / f"kernel-N{N}.nc"
     t1 = time.perf_counter()
-    K.save_kernel(r, path)
+    KS.save_kernel(r, path)
     write = time.perf_counter() - t1
     size = path.stat().st_size / 1e6
     path.unlink()

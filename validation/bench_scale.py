@@ -49,7 +49,7 @@ FIT_CHILD = r"""
 import json, os, resource, sys, time
 os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 from hexbem.case import load_case
-from hexbem.modal import modal_fit_for_case
+from hexbem.modalstore import modal_fit_for_case
 case = load_case(sys.argv[1])
 t0 = time.perf_counter()
 fit = modal_fit_for_case(case, float(sys.argv[2]))

@@ -31,7 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_run import run_one  # noqa: E402
 from hexbem.case import load_case  # noqa: E402
-from hexbem.modal import load_modal_fit, modal_fit_for_case, modal_kernels, modal_store_path, save_modal_fit  # noqa: E402
+from hexbem.modal import modal_kernels  # noqa: E402
+from hexbem.modalstore import load_modal_fit, modal_fit_for_case, modal_store_path, save_modal_fit  # noqa: E402
 
 
 def main(argv=None) -> int:
