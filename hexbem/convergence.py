@@ -18,7 +18,7 @@ from .study import LinearRuns, Study
 
 def default_settings():
     """The current defaults of the settings the convergence study sweeps."""
-    from .case import SCHEMA
+    from .caseschema import SCHEMA
 
     return {"rtol": SCHEMA["solver"]["rtol"].default, "atol": SCHEMA["solver"]["atol"].default,
             "kernel_dt": SCHEMA["boundary"]["kernel_dt"].default,

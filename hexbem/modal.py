@@ -15,7 +15,7 @@ discretisation Σ_q W_q/(λ_q − w) with λ_q > 0 and W_q = v_q v_qᵀ gives
     β(s) ≈ Σ_q v_q v_qᵀ / (s² + 2ζλ_q s + λ_q),                                    (1)
 
 a sum of damped oscillators, stable and passive by construction, which
-:class:`hexbem.convolution.ModalConvolution` advances exactly per step (Eqs. 45–46 without a history
+:class:`hexbem.modalconvolution.ModalConvolution` advances exactly per step (Eqs. 45–46 without a history
 sum). This module chooses the discretisation: the **block Gauss quadrature of μ**, obtained by block
 Lanczos on A from the starting block E_Γ, i.e. the poles and first-block eigenvector rows of the
 block-tridiagonal (block Jacobi) matrix T_k:
@@ -130,7 +130,7 @@ earlier ones to rounding (|diag R| ~ 1e-11): they are dropped (deflation, :data:
 later blocks are smaller; ``info["deflated_directions"]`` counts them. The half-plane never deflates.
 
 Units: everything is dimensionless (hexbem.conventions §1). Paper: Eqs. (7)–(8) define β, Eqs. (44)–(46) the
-boundary equation that :class:`~hexbem.convolution.ModalConvolution` evaluates with (1).
+boundary equation that :class:`~hexbem.modalconvolution.ModalConvolution` evaluates with (1).
 
 >>> fit = modal_fit(1, 0.2, t_window=10.0)
 >>> bool(fit.error_t < 1e-8), fit.n_poles == fit.vectors.shape[1]
@@ -432,8 +432,8 @@ class ModalFit:
         return modal_kernels(t, self.poles, self.vectors, self.zeta, derivatives)
 
     def convolution(self, stabilization: float = 0.0):
-        """The recursive history convolution :class:`~hexbem.convolution.ModalConvolution` of this fit."""
-        from .convolution import ModalConvolution
+        """The recursive history convolution :class:`~hexbem.modalconvolution.ModalConvolution` of this fit."""
+        from .modalconvolution import ModalConvolution
 
         # Every residue vector lies in one mirror parity: the products with V run on the two parity blocks.
         conv = ModalConvolution(self.poles, self.vectors, self.zeta, np.diag(inverse_far_mass(self.N, self.medium)),

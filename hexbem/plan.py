@@ -118,7 +118,7 @@ def size_overrides(plan: Plan, source_data: dict, N: int, t_end: float) -> dict:
 
 def drop_unchanged(overrides: dict, data: dict) -> dict:
     """Drop overrides that equal the source's values, so that an unchanged shipped case is used as is."""
-    from .case import SCHEMA
+    from .caseschema import SCHEMA
 
     out = {}
     for section, keys in overrides.items():

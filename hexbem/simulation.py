@@ -25,7 +25,8 @@ import numpy as np
 
 from . import boundary as bd
 from . import diagnostics as diag, geometry as geo, rheology as rh
-from .convolution import HistoryConvolution, ModalConvolution
+from .convolution import HistoryConvolution
+from .modalconvolution import ModalConvolution
 from .farfield import FarFieldInterface, finite_far_field_kernel, finite_far_field_modes
 from .loads import stop_times
 from .model import LatticeDAE, element_constants
@@ -119,7 +120,7 @@ def build_dae(case, N_total: int | None = None, kernel=None):
 
 def far_field_kernel(case, t_end: float | None = None, progress=None, store=None):
     """The far field of a ``bem`` case: a sampled kernel on [0, t_end] (``kernel = "direct"``), or its modal
-    representation (``kernel = "recursive"``, a :class:`~hexbem.convolution.ModalConvolution`). The half-plane's
+    representation (``kernel = "recursive"``, a :class:`~hexbem.modalconvolution.ModalConvolution`). The half-plane's
     come from the far-field store ``store`` (default: :func:`hexbem.cache.store_root`)."""
     b = case.boundary
     t_end = case.time.end if t_end is None else t_end

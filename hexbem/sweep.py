@@ -36,7 +36,8 @@ import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .case import CASE_FILE, SCHEMA, Case, CaseError, load_case
+from .case import CASE_FILE, Case, CaseError, load_case
+from .caseschema import SCHEMA
 
 __all__ = ["SWEEP_FILE", "SweepSpec", "Variant", "parse_sweep", "load_sweep", "variants"]
 

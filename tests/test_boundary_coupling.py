@@ -218,7 +218,7 @@ def test_modal_convolution_matches_history_convolution(alpha, zeta):
     # H(t) from the modal recursion equals the product-integrated sampled-kernel H(t). The sampled kernel's
     # cubic-Hermite interpolation at dt = 0.005 limits the agreement to ~1e-9 relative. At ζ = 0.9 the
     # modes with λ > 1/ζ² are overdamped (two real roots each, the rest carried by one complex root).
-    from hexbem.convolution import ModalConvolution
+    from hexbem.modalconvolution import ModalConvolution
     from hexbem.farfield import finite_far_field_modes
     from hexbem.lattice import build_lattice
 
@@ -272,7 +272,7 @@ def test_modal_convolution_against_matrix_exponential(zeta):
     # parity blocks), against the matrix exponential of each component's augmented system. ζ = 0.9 makes the
     # fast components overdamped (two real roots each). Both are exact for piecewise-linear g; 1e-11 is
     # rounding (the closed-form φ2 loses ~1e-16/|r h|).
-    from hexbem.convolution import ModalConvolution
+    from hexbem.modalconvolution import ModalConvolution
     from hexbem.modal import inverse_far_mass, modal_fit, parity_bases
 
     fit = modal_fit(2, 0.2, t_window=10.0)
@@ -300,7 +300,7 @@ def test_modal_weight_series_and_parity_blocks():
     # The implicit weight Q(h) from its power series in h against the same weight from the closed-form φ2
     # in low-rank form (the closed form loses ~1e-16/|r h| to cancellation, hence 1e-11 at h ≥ 1e-4), and
     # the passes over V on the two mirror-parity blocks against the pass over V itself (rounding only).
-    from hexbem.convolution import ModalConvolution, _LowRankUpdate
+    from hexbem.modalconvolution import ModalConvolution, _LowRankUpdate
     from hexbem.modal import inverse_far_mass, modal_fit, parity_bases
 
     fit = modal_fit(2, 0.2, t_window=10.0)
@@ -338,7 +338,7 @@ def test_oscillator_factors_against_mpmath():
     # ~1e-16/|x| to cancellation just above the series threshold |x| = 1e-2, hence 1e-13; and c h scales both.
     import mpmath as mp
 
-    from hexbem.convolution import _oscillator_factors
+    from hexbem.modalconvolution import _oscillator_factors
 
     rng = np.random.default_rng(0)
     x = 10 ** rng.uniform(-8, 1, 300) * np.exp(1j * rng.uniform(0, 2 * np.pi, 300))
