@@ -212,6 +212,29 @@ def locked(kind: str, N: int, key: str, store=None, *, shared: bool = False) -> 
 # Integrity: checksummed netCDF
 # ---------------------------------------------------------------------------------------------
 
+def gamma_dof_coords(N: int) -> dict:
+    """The coordinates of a far-field entry's Γ dofs, as ``{name: (dims, values, attrs)}``: ``row`` (the dof,
+    canonical Γ order with x, z interleaved; hexbem.conventions §2) and on it the dof's particle ``dof_m``,
+    ``dof_n`` and its ``dof_component`` (0 = x, 1 = z), for the kernel and modal-fit files alike.
+
+    >>> c = gamma_dof_coords(1)
+    >>> c["dof_m"][1].tolist(), c["dof_component"][1].tolist()[:4]
+    ([-2, -2, -1, -1, 1, 1, 2, 2], [0, 1, 0, 1])
+    """
+    from . import geometry as geo
+
+    parts = np.asarray(geo.interface(N), dtype=np.int32)
+    n = 2 * len(parts)
+    return {
+        "row": ("row", np.arange(n, dtype=np.int32), {"long_name": "interface dof (canonical Gamma order, x z interleaved)"}),
+        "dof_m": ("row", np.repeat(parts[:, 0], 2), {"long_name": "lattice index m of the dof's particle"}),
+        "dof_n": ("row", np.repeat(parts[:, 1], 2), {"long_name": "lattice index n of the dof's particle"}),
+        "dof_component": ("row", np.tile(np.array([0, 1], dtype=np.int8), n // 2),
+                          {"long_name": "displacement component of the dof", "flag_values": np.array([0, 1], dtype=np.int8),
+                           "flag_meanings": "x z"}),
+    }
+
+
 def json_text(obj) -> str:
     """JSON text (keys sorted) of an entry's metadata for a netCDF attribute: numpy scalars and arrays as numbers
     and lists, mappings as objects, complex numbers as [re, im], anything else by its ``str``.

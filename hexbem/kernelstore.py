@@ -29,7 +29,6 @@ import numpy as np
 
 from . import __version__
 from . import cache
-from . import geometry as geo
 from .convolution import SampledKernel
 from .kernel import (KERNEL_CODE_VERSION, KERNELS, KernelResult, _LONG_NAMES, _check_inputs, _grid_points,
                      compute_kernel, kernel_hash)
@@ -57,7 +56,6 @@ def _kernel_dataset(result: KernelResult):
 
     k = result.kernel
     N, n = result.N, k.n
-    parts = np.asarray(geo.interface(N), dtype=np.int32)
     t = result.t
     data = {}
     for name in KERNELS:
@@ -68,13 +66,8 @@ def _kernel_dataset(result: KernelResult):
             {"units": "1", "long_name": f"estimated absolute error of {name}, largest over the entries"})
     coords = {
         "time": ("time", t, {"units": "1", "long_name": "dimensionless time t omega0"}),
-        "row": ("row", np.arange(n, dtype=np.int32), {"long_name": "interface dof (canonical Gamma order, x z interleaved)"}),
+        **cache.gamma_dof_coords(N),
         "col": ("col", np.arange(n, dtype=np.int32), {"long_name": "interface dof (same order as row)"}),
-        "dof_m": ("row", np.repeat(parts[:, 0], 2), {"long_name": "lattice index m of the dof's particle"}),
-        "dof_n": ("row", np.repeat(parts[:, 1], 2), {"long_name": "lattice index n of the dof's particle"}),
-        "dof_component": ("row", np.tile(np.array([0, 1], dtype=np.int8), n // 2),
-                          {"long_name": "displacement component of the dof", "flag_values": np.array([0, 1], dtype=np.int8),
-                           "flag_meanings": "x z"}),
     }
     p = dict(result.params)
     method_params = {key: p[key] for key in ("options", "windows", "M", "T", "refinements", "nodes", "nodes_direct",

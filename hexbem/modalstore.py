@@ -21,7 +21,6 @@ import numpy as np
 
 from . import __version__
 from . import cache
-from . import geometry as geo
 from .modal import ModalFit, modal_fit, modal_hash
 
 __all__ = ["save_modal_fit", "load_modal_fit", "modal_store_path", "modal_fit_for_case"]
@@ -40,14 +39,10 @@ def _modal_dataset(fit: ModalFit):
 
     from .results import REFERENCE
 
-    n = fit.vectors.shape[0]
-    parts = np.asarray(geo.interface(fit.N), dtype=np.int32)
     data = {"poles": xr.Variable(("pole",), fit.poles, {"units": "1", "long_name": "pole lambda_q (frequency squared, undamped)"}),
             "vectors": xr.Variable(("row", "pole"), fit.vectors,
                                    {"units": "1", "long_name": "rank-one residue vector v_q on Gamma (canonical order)"})}
-    coords = {"row": ("row", np.arange(n, dtype=np.int32)),
-              "dof_m": ("row", np.repeat(parts[:, 0], 2)), "dof_n": ("row", np.repeat(parts[:, 1], 2)),
-              "dof_component": ("row", np.tile(np.array([0, 1], dtype=np.int8), n // 2))}
+    coords = cache.gamma_dof_coords(fit.N)
     if all(fit.info.get(name) is not None for name in _HISTORIES):
         hist = {name: np.asarray(fit.info[name], dtype=np.float64) for name in _HISTORIES}
         dt_check = float(fit.info["dt_check"])
